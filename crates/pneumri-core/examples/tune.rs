@@ -1,0 +1,86 @@
+//! Random search of a controller's parameters on the Fig. 6 protocol, scored on
+//! the nominal rig and on the ±40 % corners of mass, line delay and friction.
+//! `cargo run --release -p pneumri-core --example tune -- smc1 SECONDS key=lo:hi[:log] ...`
+//! Prints the best parameter sets found, best last.
+use pneumri_core::{simulate_batch, ControllerConfig, Profile, Rig};
+
+fn corners() -> Vec<Vec<(String, String)>> {
+    let base = Rig::builtin("desai2011", &[]).unwrap().unwrap();
+    let mut out = vec![vec![]];
+    for m in [0.6, 1.4] {
+        for d in [0.6, 1.4] {
+            for f in [0.6, 1.4] {
+                out.push(vec![
+                    ("piston.mass_kg".into(), format!("{}", base.piston.mass_kg * m)),
+                    ("line.delay_s".into(), format!("{}", base.line.delay_s * d)),
+                    ("friction.coulomb_n".into(), format!("{}", base.friction.coulomb_n * f)),
+                    ("friction.stribeck_n".into(), format!("{}", base.friction.stribeck_n * f)),
+                    ("friction.viscous_n_s_per_m".into(), format!("{}", base.friction.viscous_n_s_per_m * f)),
+                ]);
+            }
+        }
+    }
+    out
+}
+
+struct Lcg(u64);
+impl Lcg {
+    fn next(&mut self) -> f64 {
+        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (self.0 >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let name = &args[0];
+    let seconds: f64 = args[1].parse().unwrap();
+    let text = pneumri_core::controller::BUILTIN_CONTROLLERS.iter().find(|(n, _)| n == name).unwrap().1;
+    let space: Vec<(String, f64, f64, bool)> = args[2..]
+        .iter()
+        .map(|a| {
+            let (k, r) = a.split_once('=').unwrap();
+            let p: Vec<&str> = r.split(':').collect();
+            (k.to_string(), p[0].parse().unwrap(), p[1].parse().unwrap(), p.get(2) == Some(&"log"))
+        })
+        .collect();
+    let corners: Vec<Rig> = corners().iter().map(|o| Rig::builtin("desai2011", o).unwrap().unwrap()).collect();
+    let profile = Profile::fig6();
+    let mut rng = Lcg(12345);
+    let start = std::time::Instant::now();
+    let mut best: Option<(f64, String)> = None;
+    let mut n = 0;
+    while start.elapsed().as_secs_f64() < seconds {
+        let combo: Vec<(String, String)> = space
+            .iter()
+            .map(|(k, lo, hi, log)| {
+                let u = rng.next();
+                let v = if *log { (lo.ln() + u * (hi.ln() - lo.ln())).exp() } else { lo + u * (hi - lo) };
+                (k.clone(), format!("{v:.6e}"))
+            })
+            .collect();
+        let cfg = match ControllerConfig::from_toml_str(text, &combo) { Ok(c) => c, Err(_) => continue };
+        n += 1;
+        let cases: Vec<_> = corners.iter().map(|r| (r.clone(), cfg)).collect();
+        let res = simulate_batch(&cases, &profile, false);
+        let limit = if name == "smc1" { 2.5e-3 } else { 5e-3 };
+        let mut score = 0.0;
+        for (i, r) in res.iter().enumerate() {
+            let w = if i == 0 { 5.0 } else { 1.0 };
+            for s in &r.as_ref().unwrap().metrics.steps {
+                let e = s.final_error_m / 1e-3;
+                let p = if s.p2p_oscillation_m.is_nan() { 10.0 } else { s.p2p_oscillation_m / limit };
+                score += w * (if e > 1.0 { 10.0 + e } else { e * 0.5 } + if p > 1.0 { 10.0 + p } else { p * 0.2 } + if s.settled { 0.0 } else { 5.0 });
+            }
+        }
+        let desc = combo.iter().map(|(k, v)| format!("c:{k}={v}")).collect::<Vec<_>>().join(" ");
+        if best.as_ref().map_or(true, |b| score < b.0) {
+            let nom = &res[0].as_ref().unwrap().metrics;
+            let worst = res.iter().map(|r| r.as_ref().unwrap().metrics.max_final_error_m).fold(0.0, f64::max);
+            println!("#{n} score {score:8.2} nominal err {:.3} p2p {:.3} settled {} worst err {:.3} | {desc}",
+                nom.max_final_error_m * 1e3, nom.max_p2p_oscillation_m * 1e3, nom.all_settled, worst * 1e3);
+            best = Some((score, desc));
+        }
+    }
+    println!("evaluated {n}");
+}

@@ -1,0 +1,169 @@
+//! What the data-acquisition card does to signals: the valve command's
+//! pressure ↔ volt map, analog-output quantization and saturation, and the
+//! encoder's counting. The same functions serve the simulator and the real-time
+//! backends, so a simulated command is quantized exactly as the card would.
+
+use crate::rig::Rig;
+
+/// Analog output: volts per code and range.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AnalogOut {
+    /// low end of the output range [V]
+    pub min_v: f64,
+    /// high end of the output range [V]
+    pub max_v: f64,
+    /// volts per least significant bit [V]
+    pub lsb_v: f64,
+    /// largest code, 2^bits − 1
+    pub max_code: u32,
+}
+
+impl AnalogOut {
+    /// The card's analog outputs as described by the rig.
+    pub fn from_rig(rig: &Rig) -> Self {
+        let max_code = (1u64 << rig.daq.ao_bits) as f64;
+        AnalogOut {
+            min_v: rig.daq.ao_min_v,
+            max_v: rig.daq.ao_max_v,
+            lsb_v: (rig.daq.ao_max_v - rig.daq.ao_min_v) / max_code,
+            max_code: (1u32 << rig.daq.ao_bits) - 1,
+        }
+    }
+
+    /// The code the card is given for `volts` (rounded, clamped to the range).
+    #[inline]
+    pub fn code(&self, volts: f64) -> u32 {
+        let c = ((volts - self.min_v) / self.lsb_v).round();
+        if !(c > 0.0) {
+            0
+        } else if c >= self.max_code as f64 {
+            self.max_code
+        } else {
+            c as u32
+        }
+    }
+
+    /// The voltage the card outputs for `code`.
+    #[inline]
+    pub fn volts(&self, code: u32) -> f64 {
+        self.min_v + code as f64 * self.lsb_v
+    }
+}
+
+/// The proportional valve's command map: linear, 0 V ↔ 0 Pa gauge,
+/// full scale ↔ maximum pressure; the valve saturates outside that range.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ValveMap {
+    /// full-scale command [V]
+    pub full_scale_v: f64,
+    /// outlet pressure at full scale, gauge [Pa]
+    pub max_pressure_pa: f64,
+}
+
+impl ValveMap {
+    pub fn from_rig(rig: &Rig) -> Self {
+        ValveMap { full_scale_v: rig.valve.full_scale_v, max_pressure_pa: rig.valve.max_pressure_pa }
+    }
+
+    /// Command voltage for a desired gauge pressure, clamped to the valve's range.
+    #[inline]
+    pub fn volts_for(&self, pressure_pa: f64) -> f64 {
+        let v = pressure_pa / self.max_pressure_pa * self.full_scale_v;
+        if v.is_nan() {
+            0.0
+        } else {
+            v.clamp(0.0, self.full_scale_v)
+        }
+    }
+
+    /// Gauge pressure the valve regulates to at `volts` (saturating).
+    #[inline]
+    pub fn pressure_for(&self, volts: f64) -> f64 {
+        volts.clamp(0.0, self.full_scale_v) / self.full_scale_v * self.max_pressure_pa
+    }
+}
+
+/// The command path from a desired chamber pressure to what the valve sees:
+/// valve range, then the card's output code.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CommandPath {
+    pub valve: ValveMap,
+    pub ao: AnalogOut,
+}
+
+impl CommandPath {
+    pub fn from_rig(rig: &Rig) -> Self {
+        CommandPath { valve: ValveMap::from_rig(rig), ao: AnalogOut::from_rig(rig) }
+    }
+
+    /// (code, volts, realised pressure) for a desired gauge pressure.
+    #[inline]
+    pub fn realise(&self, pressure_pa: f64) -> (u32, f64, f64) {
+        let code = self.ao.code(self.valve.volts_for(pressure_pa));
+        let volts = self.ao.volts(code);
+        (code, volts, self.valve.pressure_for(volts))
+    }
+}
+
+/// Encoder counts for a true position: the count whose interval holds `x`.
+#[inline]
+pub fn encoder_counts(x_m: f64, count_m: f64) -> i64 {
+    (x_m / count_m).floor() as i64
+}
+
+/// Unwraps a `bits`-wide hardware counter reading, given the previous unwrapped
+/// count: the smallest step consistent with the new raw reading.
+#[inline]
+pub fn unwrap_counter(previous: i64, raw: u64, bits: u32) -> i64 {
+    let modulus = 1i128 << bits;
+    let prev_raw = (previous as i128).rem_euclid(modulus);
+    let mut delta = raw as i128 - prev_raw;
+    if delta >= modulus / 2 {
+        delta -= modulus;
+    } else if delta < -modulus / 2 {
+        delta += modulus;
+    }
+    (previous as i128 + delta) as i64
+}
+
+/// The raw reading a `bits`-wide counter shows for an unwrapped count.
+#[inline]
+pub fn wrap_counter(count: i64, bits: u32) -> u64 {
+    (count as i128).rem_euclid(1i128 << bits) as u64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fourteen_bit_output_has_the_cards_lsb() {
+        let ao = AnalogOut { min_v: -10.0, max_v: 10.0, lsb_v: 20.0 / 16384.0, max_code: 16383 };
+        assert_eq!(ao.code(-10.0), 0);
+        assert_eq!(ao.code(-20.0), 0);
+        assert_eq!(ao.code(20.0), 16383);
+        assert_eq!(ao.code(0.0), 8192);
+        assert!((ao.volts(ao.code(2.5)) - 2.5).abs() <= 0.5 * 20.0 / 16384.0);
+    }
+
+    #[test]
+    fn valve_map_is_linear_and_saturates() {
+        let m = ValveMap { full_scale_v: 10.0, max_pressure_pa: 600e3 };
+        assert_eq!(m.volts_for(300e3), 5.0);
+        assert_eq!(m.volts_for(-1.0), 0.0);
+        assert_eq!(m.volts_for(1e9), 10.0);
+        assert_eq!(m.pressure_for(5.0), 300e3);
+    }
+
+    #[test]
+    fn counter_unwraps_across_the_24_bit_boundary() {
+        let bits = 24;
+        let mut c = (1i64 << 24) - 3;
+        for step in [1i64, 1, 1, 1, 1, -4, -4, 100, -200] {
+            let next = c + step;
+            c = unwrap_counter(c, wrap_counter(next, bits), bits);
+            assert_eq!(c, next);
+        }
+        assert_eq!(unwrap_counter(0, wrap_counter(-5, bits), bits), -5);
+    }
+}

@@ -1,0 +1,63 @@
+//! The one error type of the core.
+//!
+//! Every rejected input names the field, the value given and what is allowed, so
+//! that the CLI and the bindings can show it to the user as it is.
+
+use std::fmt;
+
+/// An error of the core.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Error {
+    /// A value given by the user is not allowed.
+    Input {
+        /// dotted name of the field, e.g. `piston.mass_kg`
+        field: String,
+        /// the value as given
+        value: String,
+        /// what is allowed, e.g. `a finite number > 0`
+        allowed: String,
+    },
+    /// A file could not be parsed at all (syntax), with the parser's message.
+    Parse(String),
+}
+
+impl Error {
+    /// An `Error::Input` from anything printable.
+    pub fn input(field: impl Into<String>, value: impl fmt::Display, allowed: impl Into<String>) -> Self {
+        Error::Input { field: field.into(), value: value.to_string(), allowed: allowed.into() }
+    }
+}
+
+impl fmt::Display for Error {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Error::Input { field, value, allowed } => {
+                write!(f, "{field}: got {value}; allowed: {allowed}")
+            }
+            Error::Parse(msg) => write!(f, "{msg}"),
+        }
+    }
+}
+
+impl std::error::Error for Error {}
+
+/// The core's result type.
+pub type Result<T> = std::result::Result<T, Error>;
+
+/// Checks that `value` is finite and lies in `[lo, hi]`; names `field` otherwise.
+pub fn check_range(field: &str, value: f64, lo: f64, hi: f64) -> Result<f64> {
+    if value.is_finite() && value >= lo && value <= hi {
+        Ok(value)
+    } else {
+        Err(Error::input(field, value, format!("a finite number in [{lo}, {hi}]")))
+    }
+}
+
+/// Checks that `value` is finite and strictly positive.
+pub fn check_positive(field: &str, value: f64) -> Result<f64> {
+    if value.is_finite() && value > 0.0 {
+        Ok(value)
+    } else {
+        Err(Error::input(field, value, "a finite number > 0"))
+    }
+}

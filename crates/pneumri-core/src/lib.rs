@@ -1,0 +1,27 @@
+//! pneumri-core: the physics of a pneumatic robot with long transmission
+//! lines (valve, line, chamber, piston, friction), its controllers and the
+//! fixed-step simulator. Pure computation: no I/O, no threads outside
+//! `sim::simulate_batch`, no allocation in the plant's step.
+//!
+//! The shape follows MuJoCo: an immutable description (`Rig`, compiled into a
+//! `Plant`) and a mutable state (`PlantState`), advanced by one step function.
+
+pub mod controller;
+pub mod daq;
+pub mod error;
+pub mod friction;
+pub mod metrics;
+pub mod plant;
+pub mod pressure;
+pub mod profile;
+pub mod rig;
+pub mod sim;
+// further physics modules (added by their features):
+// -- modules --
+
+pub use controller::{Controller, ControllerConfig, Measurement};
+pub use error::{Error, Result};
+pub use plant::{Plant, PlantState};
+pub use profile::Profile;
+pub use rig::Rig;
+pub use sim::{simulate, simulate_batch, RunResult, Sample, SIGNALS};

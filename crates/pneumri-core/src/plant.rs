@@ -1,0 +1,281 @@
+//! The plant: valves, lines, chambers and the piston, as one immutable `Plant`
+//! (constants compiled from a `Rig`) and one mutable `PlantState`.
+//!
+//! Sign convention (docs/conventions.md): x is the slider position from the
+//! retracted end stop, positive as chamber 1 (cap side, area A1) expands.
+//! With gauge chamber pressures the force on the piston is
+//!
+//!   M ẍ = P1 A1 − P2 A2 + F_L + F_f,   F_f opposing ẋ,
+//!
+//! the atmosphere cancelling on the rod side (eq. (6) with P_a·A_r absorbed).
+//! With P1 = Pn + u and P2 = Pn − u this is eq. (7): M ẍ = (A1 + A2) u + Pn A_r + F_L + F_f.
+//!
+//! Within one substep of length h (see `step`): the piston force uses the
+//! chamber pressures at the start of the substep; then the pressure states
+//! advance exactly over the substep (split at delayed command changes); then
+//! the piston integrates (semi-implicit, with the Karnopp stick test).
+
+use crate::daq::CommandPath;
+use crate::friction::FrictionLaw;
+use crate::pressure::{Cascade, CascadeState, HeldDelay, LeadLag};
+use crate::rig::{interp_clamped, LineModel, Rig};
+use crate::error::{Error, Result};
+
+/// Everything constant about the plant, derived once from a validated `Rig`.
+#[derive(Debug, Clone)]
+pub struct Plant {
+    /// moving mass [kg]
+    pub mass_kg: f64,
+    /// cap-side area A1 [m²]
+    pub cap_area_m2: f64,
+    /// rod-side area A2 [m²]
+    pub rod_side_area_m2: f64,
+    /// stroke [m]
+    pub stroke_m: f64,
+    /// nominal chamber pressure, gauge [Pa]
+    pub nominal_pa: f64,
+    /// friction law, eq. (9)
+    pub friction: FrictionLaw,
+    /// friction map positions [m]
+    pub friction_position_m: Vec<f64>,
+    /// friction map factors [-]
+    pub friction_scale: Vec<f64>,
+    /// Karnopp stick window [m/s]
+    pub stick_velocity_m_s: f64,
+    /// valve and line lags
+    pub cascade: Cascade,
+    /// line transport delay [s]
+    pub delay_s: f64,
+    /// substep length h [s]
+    pub dt_s: f64,
+    /// substeps per control period
+    pub substeps: usize,
+    /// control period [s]
+    pub period_s: f64,
+    /// travel per encoder count [m]
+    pub count_m: f64,
+    /// from desired pressure to what the valve sees
+    pub command_path: CommandPath,
+    /// initial position [m]
+    pub initial_position_m: f64,
+}
+
+/// State of the piston [SI].
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PistonState {
+    /// position [m]
+    pub x_m: f64,
+    /// velocity [m/s]
+    pub v_m_s: f64,
+    /// friction force acting in the last substep, signed [N]
+    pub friction_n: f64,
+}
+
+/// State of one valve–line–chamber channel (foptd model).
+#[derive(Debug, Clone)]
+pub struct Channel {
+    /// the valve command as the delayed input of the cascade, gauge [Pa]
+    pub delay: HeldDelay,
+    /// valve and line lag states [Pa]
+    pub lags: CascadeState,
+    /// the latest command given (before the delay), gauge [Pa]
+    pub command_pa: f64,
+}
+
+/// Everything that changes while the plant runs.
+#[derive(Debug, Clone)]
+pub struct PlantState {
+    /// substeps taken since t = 0
+    pub substep: u64,
+    /// simulated time [s]
+    pub t_s: f64,
+    pub piston: PistonState,
+    /// chamber 1 (cap side), chamber 2 (rod side)
+    pub channels: [Channel; 2],
+    /// external force on the piston along +x (needle–tissue, a test load) [N]
+    pub external_force_n: f64,
+}
+
+impl Plant {
+    /// Compiles a validated rig into plant constants.
+    pub fn new(rig: &Rig) -> Result<Plant> {
+        rig.validate()?;
+        if rig.line.model != LineModel::Foptd {
+            return Err(Error::input(
+                "line.model",
+                "\"distributed\"",
+                "\"foptd\" (the distributed model is selected through `Plant::new` of a distributed build)",
+            ));
+        }
+        let substeps = rig.substeps_per_tick();
+        Ok(Plant {
+            mass_kg: rig.piston.mass_kg,
+            cap_area_m2: rig.cylinder.cap_area_m2,
+            rod_side_area_m2: rig.cylinder.rod_side_area_m2,
+            stroke_m: rig.cylinder.stroke_m,
+            nominal_pa: rig.nominal_gauge_pa(),
+            friction: FrictionLaw::from_rig(rig),
+            friction_position_m: rig.friction.position_m.clone(),
+            friction_scale: rig.friction.scale.clone(),
+            stick_velocity_m_s: rig.friction.stick_velocity_m_s,
+            cascade: Cascade {
+                valve: LeadLag { pole_rad_s: rig.valve.pole_rad_s, hf_gain: rig.valve.hf_gain },
+                line: LeadLag { pole_rad_s: rig.line.pole_rad_s, hf_gain: rig.line.hf_gain },
+            },
+            delay_s: rig.line.delay_s,
+            dt_s: 1.0 / rig.simulation.substep_hz,
+            substeps,
+            period_s: 1.0 / rig.control.rate_hz,
+            count_m: rig.encoder.count_m,
+            command_path: CommandPath::from_rig(rig),
+            initial_position_m: rig.piston.initial_position_m,
+        })
+    }
+
+    /// The state at t = 0: at rest at the initial position, both chambers and
+    /// valves settled at the nominal pressure.
+    pub fn initial_state(&self) -> PlantState {
+        // Pending delayed changes: one per control tick within the delay, plus margin.
+        let capacity = (self.delay_s / self.period_s).ceil() as usize + 4;
+        let channel = Channel {
+            delay: HeldDelay::new(capacity, self.nominal_pa),
+            lags: Cascade::steady(self.nominal_pa),
+            command_pa: self.nominal_pa,
+        };
+        PlantState {
+            substep: 0,
+            t_s: 0.0,
+            piston: PistonState { x_m: self.initial_position_m, v_m_s: 0.0, friction_n: 0.0 },
+            channels: [channel.clone(), channel],
+            external_force_n: 0.0,
+        }
+    }
+
+    /// Friction scale factor at `x`.
+    #[inline]
+    pub fn friction_factor(&self, x: f64) -> f64 {
+        interp_clamped(&self.friction_position_m, &self.friction_scale, x)
+    }
+
+    /// Chamber pressures (P1, P2), gauge [Pa].
+    #[inline]
+    pub fn chamber_pressures(&self, s: &PlantState) -> (f64, f64) {
+        let c = &s.channels;
+        (
+            self.cascade.output(c[0].delay.current, &c[0].lags),
+            self.cascade.output(c[1].delay.current, &c[1].lags),
+        )
+    }
+
+    /// Valve outlet pressures (before the lines), gauge [Pa].
+    #[inline]
+    pub fn valve_pressures(&self, s: &PlantState) -> (f64, f64) {
+        let c = &s.channels;
+        (
+            self.cascade.valve_output(c[0].delay.current, &c[0].lags),
+            self.cascade.valve_output(c[1].delay.current, &c[1].lags),
+        )
+    }
+
+    /// Applies new valve commands (gauge pressures as the valves see them) at
+    /// the current time; they reach the cascades after the line delay.
+    pub fn set_commands(&self, s: &mut PlantState, p1_pa: f64, p2_pa: f64) {
+        let t_eff = s.t_s + self.delay_s;
+        for (ch, p) in s.channels.iter_mut().zip([p1_pa, p2_pa]) {
+            if p != ch.command_pa {
+                ch.command_pa = p;
+                ch.delay.push(t_eff, p);
+            }
+        }
+    }
+
+    /// Net force on the piston other than friction, along +x [N].
+    #[inline]
+    pub fn applied_force(&self, s: &PlantState) -> f64 {
+        let (p1, p2) = self.chamber_pressures(s);
+        p1 * self.cap_area_m2 - p2 * self.rod_side_area_m2 + s.external_force_n
+    }
+
+    /// Advances the plant by one substep h.
+    pub fn step(&self, s: &mut PlantState) {
+        let h = self.dt_s;
+        let force = self.applied_force(s);
+        let t0 = s.t_s;
+        let t1 = (s.substep + 1) as f64 * h;
+        // Tolerance so that a change due exactly at t1 is not left for a
+        // zero-length interval in the next substep.
+        let tol = 1e-9 * h;
+        for ch in s.channels.iter_mut() {
+            let mut t = t0;
+            while let Some((te, value)) = ch.delay.next_before(t1 + tol) {
+                let te = te.max(t);
+                self.cascade.advance(ch.delay.current, &mut ch.lags, te - t);
+                t = te;
+                ch.delay.current = value;
+                ch.delay.pop();
+            }
+            self.cascade.advance(ch.delay.current, &mut ch.lags, t1 - t);
+        }
+        piston_step(self, &mut s.piston, force, h);
+        s.substep += 1;
+        s.t_s = t1;
+    }
+
+    /// Encoder counts for the current position.
+    #[inline]
+    pub fn encoder_counts(&self, s: &PlantState) -> i64 {
+        crate::daq::encoder_counts(s.piston.x_m, self.count_m)
+    }
+}
+
+/// One substep of the piston under `force` (everything but friction) [N].
+///
+/// Karnopp stick–slip: inside the stick window the piston stays at rest while
+/// |force| does not exceed the static level; otherwise eq. (9) opposes the
+/// motion (or, when breaking away, the direction of the force). Friction
+/// never reverses the velocity: a sign change within the substep ends at rest,
+/// so friction can only take energy out.
+#[inline]
+pub fn piston_step(p: &Plant, s: &mut PistonState, force: f64, h: f64) {
+    let factor = p.friction_factor(s.x_m);
+    let v = s.v_m_s;
+    let friction = if v.abs() < p.stick_velocity_m_s {
+        let static_n = factor * p.friction.static_level();
+        if force.abs() <= static_n {
+            // stuck: friction holds the applied force
+            s.v_m_s = 0.0;
+            s.friction_n = -force;
+            clamp_to_stops(p, s);
+            return;
+        }
+        -force.signum() * factor * p.friction.sliding_magnitude(v.abs())
+    } else {
+        -v.signum() * factor * p.friction.sliding_magnitude(v.abs())
+    };
+    let mut v_new = v + (force + friction) / p.mass_kg * h;
+    // A velocity sign change within one substep ends at rest: friction alone
+    // must not reverse the motion, and a reversing applied force breaks away
+    // again from rest in the next substep (after the stick test).
+    if v != 0.0 && v_new * v < 0.0 {
+        v_new = 0.0;
+    }
+    s.x_m += 0.5 * (v + v_new) * h;
+    s.v_m_s = v_new;
+    s.friction_n = friction;
+    clamp_to_stops(p, s);
+}
+
+#[inline]
+fn clamp_to_stops(p: &Plant, s: &mut PistonState) {
+    if s.x_m <= 0.0 {
+        s.x_m = 0.0;
+        if s.v_m_s < 0.0 {
+            s.v_m_s = 0.0;
+        }
+    } else if s.x_m >= p.stroke_m {
+        s.x_m = p.stroke_m;
+        if s.v_m_s > 0.0 {
+            s.v_m_s = 0.0;
+        }
+    }
+}

@@ -1,0 +1,205 @@
+//! Valve and line pressure dynamics of the paper: eq. (1) and eq. (5).
+//!
+//! Both are lead-lag stages of the form (g s + p)/(s + p): unit DC gain, gain g
+//! at high frequency. Written as y = g·u + (1 − g)·w with ẇ = p (u − w), each has
+//! one state w, and for an input held constant over an interval h the update
+//! w ← u + (w − u)·e^(−p h) is exact. The valve–line cascade is integrated in
+//! closed form as well (the valve output is an exponential within a hold), so
+//! that simulated step responses equal the closed forms to round-off.
+//!
+//! The transport delay e^(−τ s) of eq. (5) is applied to the (piecewise
+//! constant, zero-order-held) valve command rather than to the valve output:
+//! the chain is linear and time-invariant after the DAQ's saturation, so the
+//! order of the delay and the valve lag does not change the chamber pressure,
+//! and delaying a held command is exact for any τ (the hold breakpoints are
+//! carried in a queue and the integration interval is split at them).
+
+/// Parameters of one lead-lag stage (g s + p)/(s + p).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LeadLag {
+    /// pole p [rad/s]
+    pub pole_rad_s: f64,
+    /// high-frequency gain g [-]
+    pub hf_gain: f64,
+}
+
+impl LeadLag {
+    /// Output for input `u` and state `w`.
+    #[inline]
+    pub fn output(&self, u: f64, w: f64) -> f64 {
+        self.hf_gain * u + (1.0 - self.hf_gain) * w
+    }
+}
+
+/// Valve (eq. 1) followed by the line lag of eq. (5), driven by a held input.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Cascade {
+    pub valve: LeadLag,
+    pub line: LeadLag,
+}
+
+/// State of a `Cascade`.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct CascadeState {
+    /// valve lag state [Pa]
+    pub w_valve: f64,
+    /// line lag state [Pa]
+    pub w_line: f64,
+}
+
+impl Cascade {
+    /// The steady state for a constant input `u`.
+    pub fn steady(u: f64) -> CascadeState {
+        CascadeState { w_valve: u, w_line: u }
+    }
+
+    /// Valve outlet pressure for held input `u`.
+    #[inline]
+    pub fn valve_output(&self, u: f64, s: &CascadeState) -> f64 {
+        self.valve.output(u, s.w_valve)
+    }
+
+    /// Line outlet (chamber) pressure for held input `u`.
+    #[inline]
+    pub fn output(&self, u: f64, s: &CascadeState) -> f64 {
+        self.line.output(self.valve_output(u, s), s.w_line)
+    }
+
+    /// Advances the state by `h` seconds with the input held at `u`, exactly.
+    #[inline]
+    pub fn advance(&self, u: f64, s: &mut CascadeState, h: f64) {
+        if h <= 0.0 {
+            return;
+        }
+        let (pv, pl) = (self.valve.pole_rad_s, self.line.pole_rad_s);
+        let ev = (-pv * h).exp();
+        let el = (-pl * h).exp();
+        // valve output within the hold: u + d·e^(−pv t)
+        let d = (1.0 - self.valve.hf_gain) * (s.w_valve - u);
+        let forced = if (pl - pv).abs() > 1e-9 * pl.max(pv) {
+            pl * d * (ev - el) / (pl - pv)
+        } else {
+            pl * d * h * el
+        };
+        s.w_line = u + (s.w_line - u) * el + forced;
+        s.w_valve = u + (s.w_valve - u) * ev;
+    }
+}
+
+/// A first-order lead-lag alone, exactly discretized (the valve in front of the
+/// distributed line).
+#[inline]
+pub fn advance_lead_lag(stage: &LeadLag, u: f64, w: &mut f64, h: f64) {
+    *w = u + (*w - u) * (-stage.pole_rad_s * h).exp();
+}
+
+/// A transport delay for a piecewise-constant signal: a fixed-capacity queue of
+/// pending (effective time, value) changes. No allocation after construction.
+#[derive(Debug, Clone)]
+pub struct HeldDelay {
+    times: Vec<f64>,
+    values: Vec<f64>,
+    head: usize,
+    len: usize,
+    /// the value currently at the delay's output
+    pub current: f64,
+}
+
+impl HeldDelay {
+    /// A delay that can hold `capacity` pending changes, outputting `initial`.
+    pub fn new(capacity: usize, initial: f64) -> Self {
+        let cap = capacity.max(1);
+        HeldDelay { times: vec![0.0; cap], values: vec![0.0; cap], head: 0, len: 0, current: initial }
+    }
+
+    /// Schedules the output to become `value` at time `t_effective` (times must
+    /// be pushed in increasing order). A full queue drops its oldest pending
+    /// change into `current`, which only happens if the capacity was too small.
+    pub fn push(&mut self, t_effective: f64, value: f64) {
+        let cap = self.times.len();
+        if self.len == cap {
+            self.current = self.values[self.head];
+            self.head = (self.head + 1) % cap;
+            self.len -= 1;
+        }
+        let i = (self.head + self.len) % cap;
+        self.times[i] = t_effective;
+        self.values[i] = value;
+        self.len += 1;
+    }
+
+    /// The next pending change at or before `t_end`, if any: (time, value).
+    #[inline]
+    pub fn next_before(&self, t_end: f64) -> Option<(f64, f64)> {
+        if self.len > 0 && self.times[self.head] <= t_end {
+            Some((self.times[self.head], self.values[self.head]))
+        } else {
+            None
+        }
+    }
+
+    /// Applies the oldest pending change to `current`.
+    #[inline]
+    pub fn pop(&mut self) {
+        if self.len > 0 {
+            self.current = self.values[self.head];
+            self.head = (self.head + 1) % self.times.len();
+            self.len -= 1;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn paper() -> Cascade {
+        Cascade {
+            valve: LeadLag { pole_rad_s: 50.0, hf_gain: 0.8 },
+            line: LeadLag { pole_rad_s: 32.0, hf_gain: 0.25 },
+        }
+    }
+
+    #[test]
+    fn valve_step_is_the_closed_form_of_eq1() {
+        let c = Cascade { valve: paper().valve, line: LeadLag { pole_rad_s: 1.0, hf_gain: 1.0 } };
+        let mut s = Cascade::steady(0.0);
+        for k in 1..=500 {
+            c.advance(1.0, &mut s, 1e-3);
+            let t = k as f64 * 1e-3;
+            let expect = 1.0 - 0.2 * (-50.0 * t).exp();
+            assert!((c.valve_output(1.0, &s) - expect).abs() < 1e-13);
+        }
+    }
+
+    #[test]
+    fn cascade_matches_the_analytic_convolution() {
+        // y(t) for a unit step into (0.8s+50)/(s+50) · (0.25s+32)/(s+32), by partial fractions:
+        // Y(s) = (0.8s+50)(0.25s+32) / (s (s+50)(s+32)) = A/s + B/(s+50) + C/(s+32) + 0.2 (direct)
+        let c = paper();
+        let h = |s: f64| (0.8 * s + 50.0) * (0.25 * s + 32.0);
+        let a = h(0.0) / (50.0 * 32.0);
+        let b = h(-50.0) / ((-50.0) * (-50.0 + 32.0));
+        let cc = h(-32.0) / ((-32.0) * (-32.0 + 50.0));
+        let mut s = Cascade::steady(0.0);
+        let mut t = 0.0;
+        for _ in 0..300 {
+            c.advance(1.0, &mut s, 7e-4);
+            t += 7e-4;
+            let expect = a + b * (-50.0 * t).exp() + cc * (-32.0 * t).exp();
+            assert!((c.output(1.0, &s) - expect).abs() < 1e-12, "t={t}");
+        }
+    }
+
+    #[test]
+    fn held_delay_releases_in_order() {
+        let mut d = HeldDelay::new(4, 0.0);
+        d.push(1.0, 5.0);
+        d.push(2.0, 7.0);
+        assert_eq!(d.next_before(0.5), None);
+        assert_eq!(d.next_before(1.5), Some((1.0, 5.0)));
+        d.pop();
+        assert_eq!(d.current, 5.0);
+        assert_eq!(d.next_before(3.0), Some((2.0, 7.0)));
+    }
+}

@@ -1,0 +1,542 @@
+//! The rig description: every physical parameter of one pneumatic robot.
+//!
+//! A `Rig` is parsed from TOML (SI units, the unit in each key's name), with
+//! optional `key=value` overrides, and validated once; after that it is never
+//! changed. Unknown keys, wrong types and out-of-range values are rejected with
+//! the dotted key, the value and what is allowed.
+//!
+//! Pressure convention: `supply.pressure_reference` says whether
+//! `supply.nominal_pa` is gauge or absolute. Inside the simulator chamber and
+//! valve pressures are gauge (the valve map is gauge); the distributed line
+//! model adds `supply.atmospheric_pa` where it needs absolute pressure.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{check_positive, check_range, Error, Result};
+
+/// The built-in rig of the paper (Yang, Tan, McMillan, Gullapalli, Desai).
+pub const DESAI2011_TOML: &str = include_str!("../../../rigs/desai2011.toml");
+
+/// Names of the built-in rigs, usable instead of a path.
+pub const BUILTIN_RIGS: &[&str] = &["desai2011"];
+
+/// The text of a built-in rig file, by name.
+pub fn builtin_rig_toml(name: &str) -> Option<&'static str> {
+    match name {
+        "desai2011" => Some(DESAI2011_TOML),
+        _ => None,
+    }
+}
+
+/// One pneumatic robot: all its constant parameters, SI units.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Rig {
+    /// short name of the rig, used in outputs
+    pub name: String,
+    /// free-text description
+    #[serde(default)]
+    pub description: String,
+    pub piston: Piston,
+    pub cylinder: Cylinder,
+    pub supply: Supply,
+    pub valve: Valve,
+    pub line: Line,
+    pub friction: Friction,
+    pub encoder: Encoder,
+    pub daq: Daq,
+    pub control: Control,
+    pub simulation: Simulation,
+    pub air: Air,
+    /// backend settings for the real-time runner; opaque to the core
+    #[serde(default)]
+    pub hardware: toml::Table,
+}
+
+/// The moving load.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Piston {
+    /// moving mass: piston-rod, slider, force sensor, encoder head, needle [kg]
+    pub mass_kg: f64,
+    /// position at t = 0, measured from the retracted end stop [m]
+    #[serde(default)]
+    pub initial_position_m: f64,
+}
+
+/// The double-acting single-rod cylinder.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Cylinder {
+    /// cap-side piston area A1: chamber 1 pushes towards +x [m²]
+    pub cap_area_m2: f64,
+    /// rod-side annulus area A2 = A1 − Ar: chamber 2 pushes towards −x [m²]
+    pub rod_side_area_m2: f64,
+    /// stroke: end stops at 0 and here [m]
+    pub stroke_m: f64,
+    /// cap-side volume at x = 0, ports included [m³]
+    pub cap_dead_volume_m3: f64,
+    /// rod-side volume at x = stroke, ports included [m³]
+    pub rod_dead_volume_m3: f64,
+}
+
+/// Whether a pressure is measured against vacuum or the atmosphere.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PressureReference {
+    Gauge,
+    Absolute,
+}
+
+/// The operating point of both chambers.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Supply {
+    /// nominal chamber pressure: P1 = Pn + u, P2 = Pn − u [Pa]
+    pub nominal_pa: f64,
+    /// reference of `nominal_pa`
+    pub pressure_reference: PressureReference,
+    /// ambient pressure [Pa]
+    pub atmospheric_pa: f64,
+}
+
+/// The proportional pressure valves, eq. (1): (g s + p)/(s + p).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Valve {
+    /// pole p of the valve model [rad/s]
+    pub pole_rad_s: f64,
+    /// high-frequency gain g of the valve model (DC gain is 1) [-]
+    pub hf_gain: f64,
+    /// command voltage at which the valve outputs `max_pressure_pa` [V]
+    pub full_scale_v: f64,
+    /// valve outlet pressure at full-scale command, gauge; 0 V gives 0 Pa gauge [Pa]
+    pub max_pressure_pa: f64,
+}
+
+/// Which transmission-line model the plant uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LineModel {
+    /// the paper's eq. (5): first order plus dead time
+    Foptd,
+    /// finite-volume compressible flow with the chambers as terminating volumes
+    Distributed,
+}
+
+/// The two transmission lines (identical).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Line {
+    /// line model used by the plant
+    pub model: LineModel,
+    /// tube length [m]
+    pub length_m: f64,
+    /// tube inner diameter [m]
+    pub inner_diameter_m: f64,
+    /// eq. (5) transport delay τ [s]
+    pub delay_s: f64,
+    /// eq. (5) pole p [rad/s]
+    pub pole_rad_s: f64,
+    /// eq. (5) high-frequency gain g [-]
+    pub hf_gain: f64,
+    /// finite-volume cells per line for the distributed model [-]
+    pub cells: usize,
+    /// polytropic index of the chamber air for the distributed model (1 = isothermal) [-]
+    pub polytropic_index: f64,
+}
+
+/// Friction, eq. (9), scaled along the stroke; opposes motion.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Friction {
+    /// Coulomb level Fc [N]
+    pub coulomb_n: f64,
+    /// viscous coefficient b [N s/m]
+    pub viscous_n_s_per_m: f64,
+    /// Stribeck excess Fs: static friction is Fc + Fs [N]
+    pub stribeck_n: f64,
+    /// Stribeck velocity vs [m/s]
+    pub stribeck_velocity_m_s: f64,
+    /// Karnopp stick window: below this speed the piston may stick [m/s]
+    pub stick_velocity_m_s: f64,
+    /// positions of the friction map, increasing [m]
+    pub position_m: Vec<f64>,
+    /// friction scale factor at each position, piecewise linear, held beyond the ends [-]
+    pub scale: Vec<f64>,
+}
+
+/// The linear encoder.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Encoder {
+    /// travel per count [m]
+    pub count_m: f64,
+    /// width of the hardware counter, which wraps [bits]
+    pub counter_bits: u32,
+}
+
+/// The data-acquisition card.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Daq {
+    /// analog output resolution [bits]
+    pub ao_bits: u32,
+    /// analog output range, low end [V]
+    pub ao_min_v: f64,
+    /// analog output range, high end [V]
+    pub ao_max_v: f64,
+    /// analog input resolution [bits]
+    pub ai_bits: u32,
+    /// analog input range, low end [V]
+    pub ai_min_v: f64,
+    /// analog input range, high end [V]
+    pub ai_max_v: f64,
+}
+
+/// The controller's sampling.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Control {
+    /// control rate [Hz]
+    pub rate_hz: f64,
+}
+
+/// The simulator's integration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Simulation {
+    /// plant integration rate; an integer multiple of `control.rate_hz` [Hz]
+    pub substep_hz: f64,
+}
+
+/// Properties of the working gas.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Air {
+    /// specific gas constant [J/(kg K)]
+    pub gas_constant_j_kg_k: f64,
+    /// ratio of specific heats [-]
+    pub gamma: f64,
+    /// dynamic viscosity [Pa s]
+    pub viscosity_pa_s: f64,
+    /// temperature [K]
+    pub temperature_k: f64,
+}
+
+impl Rig {
+    /// Parses and validates a rig from TOML text, after applying `overrides`
+    /// (`("section.key", "value")`, the value in TOML syntax; a bare word that is
+    /// not valid TOML is taken as a string).
+    pub fn from_toml_str(text: &str, overrides: &[(String, String)]) -> Result<Rig> {
+        let mut table: toml::Table =
+            text.parse().map_err(|e: toml::de::Error| Error::Parse(format!("rig file: {e}")))?;
+        for (key, value) in overrides {
+            apply_override(&mut table, key, value)?;
+        }
+        let rig: Rig = deserialize_table(table, "rig")?;
+        rig.validate()?;
+        Ok(rig)
+    }
+
+    /// A built-in rig by name, or `None`.
+    pub fn builtin(name: &str, overrides: &[(String, String)]) -> Option<Result<Rig>> {
+        builtin_rig_toml(name).map(|t| Rig::from_toml_str(t, overrides))
+    }
+
+    /// The rig as TOML text (round-trips through `from_toml_str`).
+    pub fn to_toml_string(&self) -> String {
+        toml::to_string(self).expect("a validated rig serializes")
+    }
+
+    /// Checks every value; the first violation is returned, naming its key.
+    pub fn validate(&self) -> Result<()> {
+        check_positive("piston.mass_kg", self.piston.mass_kg)?;
+        let c = &self.cylinder;
+        check_positive("cylinder.cap_area_m2", c.cap_area_m2)?;
+        check_positive("cylinder.rod_side_area_m2", c.rod_side_area_m2)?;
+        if c.rod_side_area_m2 >= c.cap_area_m2 {
+            return Err(Error::input(
+                "cylinder.rod_side_area_m2",
+                c.rod_side_area_m2,
+                format!("less than cylinder.cap_area_m2 = {} (the rod takes the difference)", c.cap_area_m2),
+            ));
+        }
+        check_positive("cylinder.stroke_m", c.stroke_m)?;
+        check_range("cylinder.cap_dead_volume_m3", c.cap_dead_volume_m3, 0.0, 1.0)?;
+        check_range("cylinder.rod_dead_volume_m3", c.rod_dead_volume_m3, 0.0, 1.0)?;
+        check_range("piston.initial_position_m", self.piston.initial_position_m, 0.0, c.stroke_m)?;
+
+        check_positive("supply.atmospheric_pa", self.supply.atmospheric_pa)?;
+        check_positive("supply.nominal_pa", self.supply.nominal_pa)?;
+        let pn = self.nominal_gauge_pa();
+        if !(pn > 0.0) {
+            return Err(Error::input(
+                "supply.nominal_pa",
+                self.supply.nominal_pa,
+                "above atmospheric pressure when supply.pressure_reference = \"absolute\"",
+            ));
+        }
+        let v = &self.valve;
+        check_positive("valve.pole_rad_s", v.pole_rad_s)?;
+        check_range("valve.hf_gain", v.hf_gain, 0.0, 1.0)?;
+        check_positive("valve.full_scale_v", v.full_scale_v)?;
+        check_positive("valve.max_pressure_pa", v.max_pressure_pa)?;
+        if pn >= v.max_pressure_pa {
+            return Err(Error::input(
+                "supply.nominal_pa",
+                self.supply.nominal_pa,
+                format!("a nominal pressure inside the valve range (below valve.max_pressure_pa = {} Pa gauge)", v.max_pressure_pa),
+            ));
+        }
+        let l = &self.line;
+        check_positive("line.length_m", l.length_m)?;
+        check_positive("line.inner_diameter_m", l.inner_diameter_m)?;
+        check_range("line.delay_s", l.delay_s, 0.0, 10.0)?;
+        check_positive("line.pole_rad_s", l.pole_rad_s)?;
+        check_range("line.hf_gain", l.hf_gain, 0.0, 1.0)?;
+        if l.cells < 2 || l.cells > 10_000 {
+            return Err(Error::input("line.cells", l.cells, "an integer from 2 to 10000"));
+        }
+        check_range("line.polytropic_index", l.polytropic_index, 1.0, self.air.gamma.max(1.0))?;
+
+        let f = &self.friction;
+        check_range("friction.coulomb_n", f.coulomb_n, 0.0, 1e6)?;
+        check_range("friction.viscous_n_s_per_m", f.viscous_n_s_per_m, 0.0, 1e9)?;
+        check_range("friction.stribeck_n", f.stribeck_n, 0.0, 1e6)?;
+        check_positive("friction.stribeck_velocity_m_s", f.stribeck_velocity_m_s)?;
+        check_positive("friction.stick_velocity_m_s", f.stick_velocity_m_s)?;
+        if f.position_m.is_empty() || f.position_m.len() != f.scale.len() {
+            return Err(Error::input(
+                "friction.scale",
+                format!("{} values", f.scale.len()),
+                format!("one value per entry of friction.position_m ({} entries, at least 1)", f.position_m.len()),
+            ));
+        }
+        for (i, w) in f.position_m.windows(2).enumerate() {
+            if !(w[1] > w[0]) {
+                return Err(Error::input(
+                    format!("friction.position_m[{}]", i + 1),
+                    w[1],
+                    format!("strictly increasing positions (previous is {})", w[0]),
+                ));
+            }
+        }
+        for (i, &p) in f.position_m.iter().enumerate() {
+            check_range(&format!("friction.position_m[{i}]"), p, -1.0, 10.0)?;
+        }
+        for (i, &s) in f.scale.iter().enumerate() {
+            check_range(&format!("friction.scale[{i}]"), s, 0.0, 1e3)?;
+        }
+
+        check_positive("encoder.count_m", self.encoder.count_m)?;
+        if !(8..=64).contains(&self.encoder.counter_bits) {
+            return Err(Error::input("encoder.counter_bits", self.encoder.counter_bits, "an integer from 8 to 64"));
+        }
+        let d = &self.daq;
+        for (key, bits) in [("daq.ao_bits", d.ao_bits), ("daq.ai_bits", d.ai_bits)] {
+            if !(1..=24).contains(&bits) {
+                return Err(Error::input(key, bits, "an integer from 1 to 24"));
+            }
+        }
+        for (lo_key, lo, hi) in [("daq.ao_max_v", d.ao_min_v, d.ao_max_v), ("daq.ai_max_v", d.ai_min_v, d.ai_max_v)] {
+            if !(lo.is_finite() && hi.is_finite() && hi > lo) {
+                return Err(Error::input(lo_key, hi, format!("a finite voltage above the range's low end ({lo} V)")));
+            }
+        }
+        if v.full_scale_v > d.ao_max_v || d.ao_min_v > 0.0 {
+            return Err(Error::input(
+                "valve.full_scale_v",
+                v.full_scale_v,
+                format!("a voltage the DAQ can output: [0, daq.ao_max_v = {}]", d.ao_max_v),
+            ));
+        }
+
+        let rate = check_range("control.rate_hz", self.control.rate_hz, 1.0, 100_000.0)?;
+        let sub = check_range("simulation.substep_hz", self.simulation.substep_hz, 1.0, 10_000_000.0)?;
+        if sub < rate {
+            return Err(Error::input(
+                "control.rate_hz",
+                rate,
+                format!("at most simulation.substep_hz = {sub} Hz"),
+            ));
+        }
+        let ratio = sub / rate;
+        if (ratio - ratio.round()).abs() > 1e-9 * ratio {
+            return Err(Error::input(
+                "simulation.substep_hz",
+                sub,
+                format!("an integer multiple of control.rate_hz = {rate} Hz"),
+            ));
+        }
+        let a = &self.air;
+        check_positive("air.gas_constant_j_kg_k", a.gas_constant_j_kg_k)?;
+        check_range("air.gamma", a.gamma, 1.0, 2.0)?;
+        check_positive("air.viscosity_pa_s", a.viscosity_pa_s)?;
+        check_positive("air.temperature_k", a.temperature_k)?;
+        Ok(())
+    }
+
+    /// Nominal chamber pressure, gauge [Pa].
+    pub fn nominal_gauge_pa(&self) -> f64 {
+        match self.supply.pressure_reference {
+            PressureReference::Gauge => self.supply.nominal_pa,
+            PressureReference::Absolute => self.supply.nominal_pa - self.supply.atmospheric_pa,
+        }
+    }
+
+    /// Rod area Ar = A1 − A2 [m²].
+    pub fn rod_area_m2(&self) -> f64 {
+        self.cylinder.cap_area_m2 - self.cylinder.rod_side_area_m2
+    }
+
+    /// A1 + A2, the area the pressure deviation u acts on [m²].
+    pub fn control_area_m2(&self) -> f64 {
+        self.cylinder.cap_area_m2 + self.cylinder.rod_side_area_m2
+    }
+
+    /// The constant force of the nominal pressures on the rod, Pn,gauge · Ar [N]
+    /// (with gauge pressures the atmosphere cancels on the rod side).
+    pub fn rod_bias_force_n(&self) -> f64 {
+        self.nominal_gauge_pa() * self.rod_area_m2()
+    }
+
+    /// Plant substeps per control period.
+    pub fn substeps_per_tick(&self) -> usize {
+        (self.simulation.substep_hz / self.control.rate_hz).round() as usize
+    }
+
+    /// Friction scale factor at position `x` (piecewise linear, held beyond the ends).
+    pub fn friction_scale(&self, x: f64) -> f64 {
+        interp_clamped(&self.friction.position_m, &self.friction.scale, x)
+    }
+}
+
+/// Piecewise-linear interpolation of (xs, ys) at x, constant beyond the ends.
+pub fn interp_clamped(xs: &[f64], ys: &[f64], x: f64) -> f64 {
+    let n = xs.len();
+    if x <= xs[0] {
+        return ys[0];
+    }
+    if x >= xs[n - 1] {
+        return ys[n - 1];
+    }
+    // The maps are short (a handful of points): a linear scan is fastest.
+    let mut i = 1;
+    while xs[i] < x {
+        i += 1;
+    }
+    let (x0, x1, y0, y1) = (xs[i - 1], xs[i], ys[i - 1], ys[i]);
+    y0 + (y1 - y0) * (x - x0) / (x1 - x0)
+}
+
+/// Sets `key` (dotted) in `table` to `value` parsed as TOML (or a string).
+pub fn apply_override(table: &mut toml::Table, key: &str, value: &str) -> Result<()> {
+    let parts: Vec<&str> = key.split('.').collect();
+    if key.is_empty() || parts.iter().any(|p| p.is_empty()) {
+        return Err(Error::input("--set", format!("{key}={value}"), "section.key=value, e.g. piston.mass_kg=0.8"));
+    }
+    let parsed: toml::Value = match format!("v = {value}").parse::<toml::Table>() {
+        Ok(mut t) => t.remove("v").expect("just parsed"),
+        Err(_) => toml::Value::String(value.to_string()),
+    };
+    let mut node = table;
+    for (i, part) in parts[..parts.len() - 1].iter().enumerate() {
+        let entry = node.entry(part.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        node = match entry {
+            toml::Value::Table(t) => t,
+            _ => {
+                return Err(Error::input(
+                    "--set",
+                    key,
+                    format!("a key inside a table; `{}` is a value, not a table", parts[..=i].join(".")),
+                ))
+            }
+        };
+    }
+    node.insert(parts[parts.len() - 1].to_string(), parsed);
+    Ok(())
+}
+
+/// Deserializes a TOML table into `T`, reporting the dotted path of any error.
+pub fn deserialize_table<T: serde::de::DeserializeOwned>(table: toml::Table, what: &str) -> Result<T> {
+    let value = toml::Value::Table(table);
+    serde_path_to_error::deserialize(value).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.into_inner().to_string();
+        let inner = inner.trim();
+        if path == "." || path.is_empty() {
+            Error::Parse(format!("{what}: {inner}"))
+        } else {
+            Error::Parse(format!("{what}: {path}: {inner}"))
+        }
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn desai() -> Rig {
+        Rig::builtin("desai2011", &[]).unwrap().unwrap()
+    }
+
+    #[test]
+    fn builtin_rig_has_the_papers_values() {
+        let rig = desai();
+        assert_eq!(rig.piston.mass_kg, 0.675);
+        assert_eq!(rig.line.delay_s, 0.0265);
+        assert_eq!(rig.valve.pole_rad_s, 50.0);
+        assert!((rig.cylinder.stroke_m - 0.1524).abs() < 1e-12);
+        // 40 psi gauge on a 16 mm Airpel rod: Pn * Ar = 275.8 kPa * 20 mm² = 5.5 N
+        assert!((rig.rod_bias_force_n() - 275.8e3 * 2.0e-5).abs() < 1e-9);
+    }
+
+    #[test]
+    fn round_trips_through_toml() {
+        let rig = desai();
+        let again = Rig::from_toml_str(&rig.to_toml_string(), &[]).unwrap();
+        assert_eq!(rig, again);
+    }
+
+    #[test]
+    fn overrides_apply_and_unknown_keys_fail() {
+        let o = vec![("piston.mass_kg".to_string(), "0.8".to_string())];
+        let rig = Rig::from_toml_str(DESAI2011_TOML, &o).unwrap();
+        assert_eq!(rig.piston.mass_kg, 0.8);
+        let bad = vec![("piston.mass".to_string(), "0.8".to_string())];
+        let err = Rig::from_toml_str(DESAI2011_TOML, &bad).unwrap_err().to_string();
+        assert!(err.contains("piston") && err.contains("mass"), "{err}");
+    }
+
+    #[test]
+    fn out_of_range_values_name_the_key() {
+        for (key, val) in [
+            ("piston.mass_kg", "-1.0"),
+            ("control.rate_hz", "20000.0"),
+            ("line.delay_s", "nan"),
+            ("friction.scale", "[1.0]"),
+            ("cylinder.rod_side_area_m2", "1.0"),
+        ] {
+            let o = vec![(key.to_string(), val.to_string())];
+            let err = Rig::from_toml_str(DESAI2011_TOML, &o).unwrap_err().to_string();
+            let stem = key.split('.').next().unwrap();
+            assert!(err.contains(stem), "{key}: {err}");
+        }
+    }
+
+    #[test]
+    fn wrong_type_is_reported_with_its_path() {
+        let o = vec![("piston.mass_kg".to_string(), "\"heavy\"".to_string())];
+        let err = Rig::from_toml_str(DESAI2011_TOML, &o).unwrap_err().to_string();
+        assert!(err.contains("piston.mass_kg"), "{err}");
+    }
+
+    #[test]
+    fn friction_map_interpolates() {
+        let rig = desai();
+        assert!((rig.friction_scale(0.0381) - 0.85).abs() < 1e-12);
+        assert_eq!(rig.friction_scale(1.0), 1.2);
+        assert_eq!(rig.friction_scale(-1.0), 1.0);
+    }
+}

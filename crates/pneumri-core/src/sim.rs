@@ -1,0 +1,289 @@
+//! The fixed-step closed-loop simulator.
+//!
+//! Stage order of control tick k (t_k = k·T, T the control period, h the
+//! substep, n = T/h substeps per tick):
+//!
+//! ```text
+//! for k in 0..K:                                  K = floor(end_s / T) + 1 ticks
+//!     x_meas  = counts(x(t_k)) · count_m          encoder sample at t_k
+//!     x_d     = profile.setpoint_at(t_k)
+//!     F_meas  = external force at t_k (NaN when there is none)
+//!     u_k     = controller.update(t_k, x_d, x_meas, F_meas)
+//!     P1c,P2c = DAQ(Pn + u_k), DAQ(Pn − u_k)      valve range, 14-bit output code
+//!     record sample k (everything at t_k, and the command just computed)
+//!     plant.set_commands(P1c, P2c)                held (ZOH) until t_{k+1};
+//!                                                 reaches the lags at t_k + τ (foptd)
+//!     repeat n times: plant.step()                piston force from pressures at the
+//!                                                 substep's start; pressures advance
+//!                                                 exactly; piston integrates
+//! ```
+//!
+//! Nothing here reads a clock or a random number: the same inputs give the same
+//! trace bit for bit. `simulate_batch` runs independent simulations on all
+//! cores (rayon); each is still deterministic.
+
+use rayon::prelude::*;
+
+use crate::controller::{Controller, ControllerConfig, Measurement};
+use crate::error::Result;
+use crate::metrics::{run_metrics, RunMetrics};
+use crate::plant::{Plant, PlantState};
+use crate::profile::Profile;
+use crate::rig::Rig;
+
+/// One recorded control tick, SI units.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Sample {
+    /// time [s]
+    pub t_s: f64,
+    /// setpoint x_d [m]
+    pub setpoint_m: f64,
+    /// measured (encoder) position [m]
+    pub position_m: f64,
+    /// true position [m]
+    pub position_true_m: f64,
+    /// controller's velocity estimate [m/s]
+    pub velocity_m_s: f64,
+    /// true velocity [m/s]
+    pub velocity_true_m_s: f64,
+    /// controller output u (P1 = Pn + u, P2 = Pn − u) [Pa]
+    pub command_pa: f64,
+    /// valve 1 command as realised by the DAQ, gauge [Pa]
+    pub valve1_command_pa: f64,
+    /// valve 2 command as realised by the DAQ, gauge [Pa]
+    pub valve2_command_pa: f64,
+    /// valve 1 output voltage [V]
+    pub valve1_volts: f64,
+    /// valve 2 output voltage [V]
+    pub valve2_volts: f64,
+    /// chamber 1 pressure, gauge [Pa]
+    pub p1_pa: f64,
+    /// chamber 2 pressure, gauge [Pa]
+    pub p2_pa: f64,
+    /// friction force on the piston [N]
+    pub friction_n: f64,
+    /// external force on the piston [N]
+    pub force_external_n: f64,
+    /// external force as measured and given to the controller [N]
+    pub force_measured_n: f64,
+}
+
+/// Signal names and SI units of `Sample`, in field order. Traces, logs and
+/// plots share these names.
+pub const SIGNALS: &[(&str, &str)] = &[
+    ("t", "s"),
+    ("setpoint", "m"),
+    ("position", "m"),
+    ("position_true", "m"),
+    ("velocity", "m/s"),
+    ("velocity_true", "m/s"),
+    ("command", "Pa"),
+    ("valve1_command", "Pa"),
+    ("valve2_command", "Pa"),
+    ("valve1_volts", "V"),
+    ("valve2_volts", "V"),
+    ("p1", "Pa"),
+    ("p2", "Pa"),
+    ("friction", "N"),
+    ("force_external", "N"),
+    ("force_measured", "N"),
+];
+
+impl Sample {
+    /// The values in the order of `SIGNALS`.
+    pub fn values(&self) -> [f64; 16] {
+        [
+            self.t_s,
+            self.setpoint_m,
+            self.position_m,
+            self.position_true_m,
+            self.velocity_m_s,
+            self.velocity_true_m_s,
+            self.command_pa,
+            self.valve1_command_pa,
+            self.valve2_command_pa,
+            self.valve1_volts,
+            self.valve2_volts,
+            self.p1_pa,
+            self.p2_pa,
+            self.friction_n,
+            self.force_external_n,
+            self.force_measured_n,
+        ]
+    }
+}
+
+/// An external force acting on the piston, with the sensor that measures it.
+pub trait ExternalForce: Send {
+    /// Force along +x at the true position and velocity, at time t [N].
+    fn force(&mut self, t_s: f64, x_m: f64, v_m_s: f64) -> f64;
+    /// The measured force given to the controller (sensor model) [N]; NaN for none.
+    fn measure(&mut self, t_s: f64, true_force_n: f64) -> f64 {
+        let _ = t_s;
+        true_force_n
+    }
+}
+
+/// The result of one simulation.
+#[derive(Debug, Clone)]
+pub struct RunResult {
+    /// one sample per control tick (empty if not recorded)
+    pub samples: Vec<Sample>,
+    /// metrics of the run
+    pub metrics: RunMetrics,
+    /// simulated time [s]
+    pub simulated_s: f64,
+}
+
+/// Simulates `controller` on `rig` over `profile`.
+pub fn simulate(
+    rig: &Rig,
+    controller: &mut dyn Controller,
+    profile: &Profile,
+    external: Option<&mut dyn ExternalForce>,
+) -> Result<RunResult> {
+    simulate_with(rig, controller, profile, external, true)
+}
+
+/// As `simulate`; `record = false` keeps only the metrics' inputs.
+pub fn simulate_with(
+    rig: &Rig,
+    controller: &mut dyn Controller,
+    profile: &Profile,
+    mut external: Option<&mut dyn ExternalForce>,
+    record: bool,
+) -> Result<RunResult> {
+    let plant = Plant::new(rig)?;
+    profile.check_within(plant.stroke_m)?;
+    let mut state = plant.initial_state();
+    let ticks = (profile.end_s / plant.period_s).floor() as usize + 1;
+    let mut samples = Vec::with_capacity(if record { ticks } else { 0 });
+    let mut t_all = Vec::with_capacity(ticks);
+    let mut x_all = Vec::with_capacity(ticks);
+    controller.reset();
+    for k in 0..ticks {
+        let t = k as f64 * plant.period_s;
+        let sample = tick(&plant, &mut state, controller, profile, &mut external, t);
+        t_all.push(t);
+        x_all.push(sample.position_m);
+        if record {
+            samples.push(sample);
+        }
+        for _ in 0..plant.substeps {
+            plant.step(&mut state);
+            if let Some(ext) = external.as_mut() {
+                state.external_force_n = ext.force(state.t_s, state.piston.x_m, state.piston.v_m_s);
+            }
+        }
+    }
+    let metrics = run_metrics(&t_all, &x_all, &profile.segments());
+    Ok(RunResult { samples, metrics, simulated_s: (ticks - 1) as f64 * plant.period_s })
+}
+
+/// One control tick: sample, control, command. Returns the recorded sample.
+#[inline]
+fn tick(
+    plant: &Plant,
+    state: &mut PlantState,
+    controller: &mut dyn Controller,
+    profile: &Profile,
+    external: &mut Option<&mut dyn ExternalForce>,
+    t: f64,
+) -> Sample {
+    let counts = plant.encoder_counts(state);
+    let position = counts as f64 * plant.count_m;
+    let setpoint = profile.setpoint_at(t);
+    let force_measured = match external.as_mut() {
+        Some(ext) => ext.measure(t, state.external_force_n),
+        None => f64::NAN,
+    };
+    let m = Measurement { t_s: t, setpoint_m: setpoint, position_m: position, external_force_n: force_measured };
+    let u = controller.update(&m);
+    let (_, v1, p1c) = plant.command_path.realise(plant.nominal_pa + u);
+    let (_, v2, p2c) = plant.command_path.realise(plant.nominal_pa - u);
+    let (p1, p2) = plant.chamber_pressures(state);
+    let sample = Sample {
+        t_s: t,
+        setpoint_m: setpoint,
+        position_m: position,
+        position_true_m: state.piston.x_m,
+        velocity_m_s: controller.velocity_estimate(),
+        velocity_true_m_s: state.piston.v_m_s,
+        command_pa: u,
+        valve1_command_pa: p1c,
+        valve2_command_pa: p2c,
+        valve1_volts: v1,
+        valve2_volts: v2,
+        p1_pa: p1,
+        p2_pa: p2,
+        friction_n: state.piston.friction_n,
+        force_external_n: state.external_force_n,
+        force_measured_n: force_measured,
+    };
+    plant.set_commands(state, p1c, p2c);
+    sample
+}
+
+/// Simulates each (rig, controller) pair over `profile`, in parallel on all cores.
+pub fn simulate_batch(
+    cases: &[(Rig, ControllerConfig)],
+    profile: &Profile,
+    record: bool,
+) -> Vec<Result<RunResult>> {
+    cases
+        .par_iter()
+        .map(|(rig, cfg)| {
+            let mut c = cfg.build(rig);
+            simulate_with(rig, c.as_mut(), profile, None, record)
+        })
+        .collect()
+}
+
+/// Which part of the pressure chain a step response is taken of.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Component {
+    /// eq. (1)
+    Valve,
+    /// eq. (5)
+    Line,
+    /// eq. (1) then eq. (5)
+    ValveLine,
+}
+
+/// Unit-step response of a pressure component of `rig`, sampled every `dt_s`
+/// up to `duration_s`, computed with the plant's own integration.
+/// Returns (t, response normalized to the step).
+pub fn step_response(rig: &Rig, component: Component, duration_s: f64, dt_s: f64) -> Result<(Vec<f64>, Vec<f64>)> {
+    use crate::pressure::{Cascade, HeldDelay, LeadLag};
+    crate::error::check_positive("duration_s", duration_s)?;
+    crate::error::check_positive("dt_s", dt_s)?;
+    let identity = LeadLag { pole_rad_s: 1.0, hf_gain: 1.0 };
+    let valve = LeadLag { pole_rad_s: rig.valve.pole_rad_s, hf_gain: rig.valve.hf_gain };
+    let line = LeadLag { pole_rad_s: rig.line.pole_rad_s, hf_gain: rig.line.hf_gain };
+    let (cascade, delay) = match component {
+        Component::Valve => (Cascade { valve, line: identity }, 0.0),
+        Component::Line => (Cascade { valve: identity, line }, rig.line.delay_s),
+        Component::ValveLine => (Cascade { valve, line }, rig.line.delay_s),
+    };
+    let n = (duration_s / dt_s).round() as usize + 1;
+    let mut held = HeldDelay::new(2, 0.0);
+    held.push(delay, 1.0);
+    let mut s = Cascade::steady(0.0);
+    let (mut ts, mut ys) = (Vec::with_capacity(n), Vec::with_capacity(n));
+    let mut t_prev = 0.0;
+    for i in 0..n {
+        let t = i as f64 * dt_s;
+        let mut t_cur = t_prev;
+        while let Some((te, v)) = held.next_before(t) {
+            cascade.advance(held.current, &mut s, te - t_cur);
+            t_cur = te;
+            held.current = v;
+            held.pop();
+        }
+        cascade.advance(held.current, &mut s, t - t_cur);
+        t_prev = t;
+        ts.push(t);
+        ys.push(cascade.output(held.current, &s));
+    }
+    Ok((ts, ys))
+}

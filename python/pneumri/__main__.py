@@ -1,0 +1,5 @@
+import sys
+
+from pneumri.cli import main
+
+sys.exit(main())
