@@ -66,10 +66,13 @@ def test_first_resonance_is_the_quarter_wave_for_a_small_end_volume():
     mag, _ = frequency_response(f, L, D, 4e5, volume, replace(AIR, viscosity_pa_s=1e-9))
     assert f[np.argmax(mag)] == pytest.approx(theta * c / (2 * np.pi * L), rel=2e-3)
     assert f[np.argmax(mag)] == pytest.approx(quarter, rel=0.01)
-    # real air: viscous and thermal dispersion pull the peak a little lower
+    # real air: at 8-10 Hz the gas is nearly isothermal (c → √(R T)) and the
+    # viscous inertance is up to 4/3: the peak falls towards the isothermal
+    # quarter-wave frequency
     mag, _ = frequency_response(f, L, D, 4e5, volume)
     f_peak = f[np.argmax(mag)]
-    assert 0.85 * quarter < f_peak < quarter
+    quarter_isothermal = quarter / np.sqrt(AIR.heat_capacity_ratio)
+    assert 0.95 * quarter_isothermal < f_peak < quarter
     assert mag.max() > 2.0
 
 
@@ -127,13 +130,24 @@ def test_fit_foptd_recovers_parameters_within_uncertainty():
         (fit.hf_gain, fit.hf_gain_std, true[2]),
     ]:
         assert 0 < std < 0.1 * abs(tru)
-        assert abs(est - tru) < 4 * std + 1e-12, (est, std, tru)
+        assert abs(est - tru) < 3 * std, (est, std, tru)
     assert fit.rms_residual == pytest.approx(noise, rel=0.15)
 
+    # noise-free: p exact; τ only to within its sampling interval, g accordingly
     exact = fit_foptd(t, foptd_step(t, *true))
-    assert exact.delay_s == pytest.approx(true[0], abs=1e-6)
-    assert exact.pole_rad_s == pytest.approx(true[1], rel=1e-5)
-    assert exact.hf_gain == pytest.approx(true[2], abs=1e-5)
+    dt = t[1] - t[0]
+    assert exact.pole_rad_s == pytest.approx(true[1], rel=1e-6)
+    assert abs(exact.delay_s - true[0]) <= 0.5 * dt + 1e-12
+    assert exact.delay_std_s == pytest.approx(dt / np.sqrt(12))
+    assert abs(exact.hf_gain - true[2]) < 2 * exact.hf_gain_std
+
+    # a delay between samples, a larger gain, a slower pole
+    other = (0.0401234, 12.0, 0.6)
+    y = foptd_step(t, *other) + noise * rng.standard_normal(t.size)
+    fit = fit_foptd(t, y)
+    assert abs(fit.delay_s - other[0]) < 3 * fit.delay_std_s
+    assert abs(fit.pole_rad_s - other[1]) < 3 * fit.pole_std_rad_s
+    assert abs(fit.hf_gain - other[2]) < 3 * fit.hf_gain_std
 
 
 def test_fit_foptd_rejects_bad_input():

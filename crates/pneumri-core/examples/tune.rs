@@ -2,25 +2,63 @@
 //! the nominal rig and on the ±40 % corners of mass, line delay and friction.
 //! `cargo run --release -p pneumri-core --example tune -- smc1 SECONDS key=lo:hi[:log] ...`
 //! Prints the best parameter sets found, best last.
-use pneumri_core::{simulate_batch, ControllerConfig, Profile, Rig};
+//! `... --example tune -- smc1 eval [c:key=value ...]` instead evaluates one
+//! parameter set on the nominal rig, the 8 corners and 12 interior points, and
+//! prints for each case the worst final error, worst p2p and whether every step
+//! came to rest. The search keeps to `RAYON_NUM_THREADS` threads.
+use pneumri_core::{ControllerConfig, Profile, Rig, RunResult};
+use rayon::prelude::*;
+
+/// Runs each case. The controller is built on the nominal rig (it knows the
+/// nominal mass and line delay while the plant varies) unless `KNOW=rig`, in
+/// which case it is built on each case's rig, as `simulate_batch` does.
+fn run_cases(cases: &[(Rig, ControllerConfig)], profile: &Profile) -> Vec<pneumri_core::Result<RunResult>> {
+    let nominal = Rig::builtin("desai2011", &[]).unwrap().unwrap();
+    let know_rig = std::env::var("KNOW").map_or(false, |v| v == "rig");
+    cases
+        .par_iter()
+        .map(|(rig, cfg)| {
+            let mut c = cfg.build(if know_rig { rig } else { &nominal });
+            pneumri_core::sim::simulate_with(rig, c.as_mut(), profile, None, false)
+        })
+        .collect()
+}
 
 fn corners() -> Vec<Vec<(String, String)>> {
-    let base = Rig::builtin("desai2011", &[]).unwrap().unwrap();
     let mut out = vec![vec![]];
     for m in [0.6, 1.4] {
         for d in [0.6, 1.4] {
             for f in [0.6, 1.4] {
-                out.push(vec![
+                out.push(scaled(m, d, f));
+            }
+        }
+    }
+    out
+}
+
+/// Interior points of the ±40 % box (a fixed, spread-out set).
+fn interior() -> Vec<(f64, f64, f64)> {
+    vec![
+        (0.8, 1.0, 1.0), (1.2, 1.0, 1.0), (1.0, 0.8, 1.0), (1.0, 1.2, 1.0), (1.0, 1.0, 0.8), (1.0, 1.0, 1.2),
+        (0.7, 1.3, 1.1), (1.3, 0.7, 0.9), (1.1, 1.2, 0.7), (0.9, 0.8, 1.3), (1.2, 1.3, 1.3), (0.8, 0.7, 0.7),
+    ]
+}
+
+fn scaled(m: f64, d: f64, f: f64) -> Vec<(String, String)> {
+    let base = Rig::builtin("desai2011", &[]).unwrap().unwrap();
+    {
+        {
+            {
+                vec![
                     ("piston.mass_kg".into(), format!("{}", base.piston.mass_kg * m)),
                     ("line.delay_s".into(), format!("{}", base.line.delay_s * d)),
                     ("friction.coulomb_n".into(), format!("{}", base.friction.coulomb_n * f)),
                     ("friction.stribeck_n".into(), format!("{}", base.friction.stribeck_n * f)),
                     ("friction.viscous_n_s_per_m".into(), format!("{}", base.friction.viscous_n_s_per_m * f)),
-                ]);
+                ]
             }
         }
     }
-    out
 }
 
 struct Lcg(u64);
@@ -34,8 +72,54 @@ impl Lcg {
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let name = &args[0];
-    let seconds: f64 = args[1].parse().unwrap();
     let text = pneumri_core::controller::BUILTIN_CONTROLLERS.iter().find(|(n, _)| n == name).unwrap().1;
+    if args[1] == "eval" {
+        let ctl: Vec<(String, String)> = args[2..]
+            .iter()
+            .map(|a| {
+                let (k, v) = a.split_once('=').unwrap();
+                (k.strip_prefix("c:").unwrap_or(k).to_string(), v.to_string())
+            })
+            .collect();
+        let cfg = ControllerConfig::from_toml_str(text, &ctl).unwrap();
+        let mut labels = vec![(1.0, 1.0, 1.0)];
+        for m in [0.6, 1.4] {
+            for d in [0.6, 1.4] {
+                for f in [0.6, 1.4] {
+                    labels.push((m, d, f));
+                }
+            }
+        }
+        labels.extend(interior());
+        let cases: Vec<_> = labels
+            .iter()
+            .map(|&(m, d, f)| (Rig::builtin("desai2011", &scaled(m, d, f)).unwrap().unwrap(), cfg))
+            .collect();
+        let res = run_cases(&cases, &Profile::fig6());
+        let limit = if name == "smc1" { 2.5e-3 } else { 5e-3 };
+        let (mut pass_c, mut pass_i, mut pass_c_all, mut pass_i_all) = (0, 0, 0, 0);
+        for (i, (r, l)) in res.iter().zip(&labels).enumerate() {
+            let m = &r.as_ref().unwrap().metrics;
+            let within = m.max_final_error_m < 1e-3;
+            let all = within && m.all_settled && m.max_p2p_oscillation_m < limit;
+            let kind = if i == 0 { "nominal" } else if i <= 8 { "corner" } else { "interior" };
+            if (1..=8).contains(&i) {
+                pass_c += within as usize;
+                pass_c_all += all as usize;
+            } else if i > 8 {
+                pass_i += within as usize;
+                pass_i_all += all as usize;
+            }
+            println!(
+                "{kind:8} mass x{:.1} delay x{:.1} friction x{:.1}: max err {:6.3} mm  max p2p {:6.3} mm  settled {:5}  {}",
+                l.0, l.1, l.2, m.max_final_error_m * 1e3, m.max_p2p_oscillation_m * 1e3, m.all_settled,
+                if all { "PASS(all claims)" } else if within { "pass(1 mm)" } else { "FAIL" }
+            );
+        }
+        println!("corners within 1 mm: {pass_c}/8 (all claims {pass_c_all}/8); interior within 1 mm: {pass_i}/12 (all claims {pass_i_all}/12)");
+        return;
+    }
+    let seconds: f64 = args[1].parse().unwrap();
     let space: Vec<(String, f64, f64, bool)> = args[2..]
         .iter()
         .map(|a| {
@@ -62,7 +146,7 @@ fn main() {
         let cfg = match ControllerConfig::from_toml_str(text, &combo) { Ok(c) => c, Err(_) => continue };
         n += 1;
         let cases: Vec<_> = corners.iter().map(|r| (r.clone(), cfg)).collect();
-        let res = simulate_batch(&cases, &profile, false);
+        let res = run_cases(&cases, &profile);
         let limit = if name == "smc1" { 2.5e-3 } else { 5e-3 };
         let mut score = 0.0;
         for (i, r) in res.iter().enumerate() {

@@ -18,6 +18,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{check_positive, check_range, Error, Result};
+use crate::pressure::{Cascade, CascadeState, LeadLag};
 use crate::rig::{deserialize_table, Rig};
 
 /// What a controller gets each tick.
@@ -56,6 +57,10 @@ pub struct PlantKnowledge {
     pub rod_bias_force_n: f64,
     /// sampling period T [s]
     pub period_s: f64,
+    /// valve (eq. 1) and line (eq. 5) lags, for the model-based observer
+    pub cascade: Cascade,
+    /// line transport delay of eq. (5) [s]
+    pub line_delay_s: f64,
 }
 
 impl PlantKnowledge {
@@ -65,6 +70,11 @@ impl PlantKnowledge {
             control_area_m2: rig.control_area_m2(),
             rod_bias_force_n: rig.rod_bias_force_n(),
             period_s: 1.0 / rig.control.rate_hz,
+            cascade: Cascade {
+                valve: LeadLag { pole_rad_s: rig.valve.pole_rad_s, hf_gain: rig.valve.hf_gain },
+                line: LeadLag { pole_rad_s: rig.line.pole_rad_s, hf_gain: rig.line.hf_gain },
+            },
+            line_delay_s: rig.line.delay_s,
         }
     }
 
@@ -76,8 +86,10 @@ impl PlantKnowledge {
     }
 }
 
-/// Backward difference of positions through a first-order low-pass.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Backward difference of positions through a first-order low-pass, or (when
+/// built with [`VelocityEstimator::with_observer`]) the model-based observer of
+/// [`ModelObserver`].
+#[derive(Debug, Clone, PartialEq)]
 pub struct VelocityEstimator {
     /// filter coefficient α = 1 − e^(−2π f_c T) [-]
     pub alpha: f64,
@@ -87,6 +99,8 @@ pub struct VelocityEstimator {
     started: bool,
     /// current estimate [m/s]
     pub velocity_m_s: f64,
+    /// the model-based observer, when used instead of the filtered difference
+    pub observer: Option<Box<ModelObserver>>,
 }
 
 impl VelocityEstimator {
@@ -97,12 +111,33 @@ impl VelocityEstimator {
             last_position_m: 0.0,
             started: false,
             velocity_m_s: 0.0,
+            observer: None,
         }
+    }
+
+    /// The estimator a controller's parameters ask for: the model-based
+    /// observer when `observer_hz > 0`, else the filtered difference.
+    pub fn for_params(cutoff_hz: f64, observer_hz: f64, horizon_s: f64, plant: &PlantKnowledge) -> Self {
+        let mut e = Self::new(cutoff_hz, plant.period_s);
+        if observer_hz > 0.0 {
+            e.observer = Some(Box::new(ModelObserver::new(plant, observer_hz, horizon_s)));
+        }
+        e
+    }
+
+    /// As `new`, with the model-based observer (bandwidth `observer_hz`,
+    /// prediction horizon `horizon_s`) in place of the filtered difference.
+    pub fn with_observer(plant: &PlantKnowledge, observer_hz: f64, horizon_s: f64) -> Self {
+        Self::for_params(1.0, observer_hz, horizon_s, plant)
     }
 
     /// Takes a new position sample and returns the updated estimate [m/s].
     #[inline]
     pub fn update(&mut self, position_m: f64) -> f64 {
+        if let Some(o) = self.observer.as_mut() {
+            self.velocity_m_s = o.update(position_m);
+            return self.velocity_m_s;
+        }
         if self.started {
             let raw = (position_m - self.last_position_m) / self.period_s;
             self.velocity_m_s += self.alpha * (raw - self.velocity_m_s);
@@ -113,10 +148,279 @@ impl VelocityEstimator {
         self.velocity_m_s
     }
 
+    /// Tells the estimator the command just sent, u (P1 = Pn + u, P2 = Pn − u)
+    /// [Pa], and the measured external force (NaN: none) [N]. The filtered
+    /// difference ignores it; the observer feeds it through the valve–line model.
+    #[inline]
+    pub fn command(&mut self, u_pa: f64, external_force_n: f64) {
+        if let Some(o) = self.observer.as_mut() {
+            o.command(u_pa, external_force_n);
+        }
+    }
+
     pub fn reset(&mut self) {
         self.started = false;
         self.velocity_m_s = 0.0;
         self.last_position_m = 0.0;
+        if let Some(o) = self.observer.as_mut() {
+            o.reset();
+        }
+    }
+}
+
+/// Model-based velocity observer (Luenberger, current-estimator form).
+///
+/// The controller knows its own commands and the rig's valve and line model,
+/// eqs. (1) and (5): it replays each command u_k through the transport delay
+/// and the two lead-lags (exactly as the plant's foptd model, held between
+/// ticks) to get the modelled chamber pressure deviation u_c(t), hence the
+/// modelled piston force F(t) = (A1 + A2) u_c + Pn·A_r + F_L. The state
+/// z = [x, v, d] (d: all other forces, friction and model error, as a random
+/// walk) is propagated with the mean of F over each period and corrected with
+/// the encoder sample; the gain L puts the three poles of the estimation error
+/// at z = e^(−2π f_o T) (Ackermann). Between stick–slip events d is the
+/// friction, and the encoder's quantization enters v̂ only through the gain,
+/// not as one count per period.
+///
+/// With a prediction horizon H > 0 the estimate returned is the velocity
+/// expected at t + H: v̂ + ∫ (F(σ) + d̂)/M dσ over [t, t + H], where F over the
+/// horizon is known from commands already sent (they are still inside the
+/// line delay) and the last command is held beyond it. With H up to the line
+/// delay this is a Smith-predictor-like use of the controller's own model: the
+/// law's velocity term acts on the motion its pressure will meet.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelObserver {
+    /// moving mass used by the model [kg]
+    pub mass_kg: f64,
+    /// A1 + A2 [m²]
+    pub control_area_m2: f64,
+    /// Pn·A_r [N]
+    pub rod_bias_force_n: f64,
+    /// valve and line lags of the model
+    pub cascade: Cascade,
+    /// line delay of the model [s]
+    pub delay_s: f64,
+    /// sampling period T [s]
+    pub period_s: f64,
+    /// observer gains on the position innovation: [x (-), v (1/s), d (N/m)]
+    pub gain: [f64; 3],
+    /// prediction horizon H [s]
+    pub horizon_s: f64,
+    commands: Vec<f64>,
+    count: u64,
+    pressure: CascadeState,
+    ticks: u64,
+    external_n: f64,
+    last_sample_m: f64,
+    unchanged_ticks: u64,
+    /// ticks without an encoder change after which the piston is taken as stuck
+    pub rest_ticks: u64,
+    /// the piston is taken as at rest (held by friction)
+    pub at_rest: bool,
+    /// estimated position [m]
+    pub position_m: f64,
+    /// estimated velocity at the sample time [m/s]
+    pub velocity_now_m_s: f64,
+    /// estimated other force (friction and model error) [N]
+    pub disturbance_n: f64,
+    /// the estimate returned: the velocity predicted H ahead [m/s]
+    pub velocity_m_s: f64,
+}
+
+/// Time without an encoder count change after which the observer takes the
+/// piston as held by friction (one count in 20 ms is 0.64 mm/s) [s].
+pub const REST_DETECT_S: f64 = 0.02;
+
+type Mat3 = [[f64; 3]; 3];
+
+fn mat_mul(a: &Mat3, b: &Mat3) -> Mat3 {
+    let mut c = [[0.0; 3]; 3];
+    for i in 0..3 {
+        for j in 0..3 {
+            c[i][j] = (0..3).map(|k| a[i][k] * b[k][j]).sum();
+        }
+    }
+    c
+}
+
+fn mat_inv(a: &Mat3) -> Mat3 {
+    // adjugate over determinant; cofactor C_ij from the rows and columns other than i, j
+    let minor = |i: usize, j: usize| {
+        let r: Vec<usize> = (0..3).filter(|&k| k != i).collect();
+        let c: Vec<usize> = (0..3).filter(|&k| k != j).collect();
+        a[r[0]][c[0]] * a[r[1]][c[1]] - a[r[0]][c[1]] * a[r[1]][c[0]]
+    };
+    let det = a[0][0] * minor(0, 0) - a[0][1] * minor(0, 1) + a[0][2] * minor(0, 2);
+    let mut inv = [[0.0; 3]; 3];
+    for (i, row) in inv.iter_mut().enumerate() {
+        for (j, x) in row.iter_mut().enumerate() {
+            let sign = if (i + j) % 2 == 0 { 1.0 } else { -1.0 };
+            *x = sign * minor(j, i) / det;
+        }
+    }
+    inv
+}
+
+impl ModelObserver {
+    /// An observer for `plant` with all three error poles at bandwidth
+    /// `observer_hz`, predicting `horizon_s` ahead.
+    pub fn new(plant: &PlantKnowledge, observer_hz: f64, horizon_s: f64) -> Self {
+        let t = plant.period_s;
+        let m = plant.mass_kg;
+        let phi: Mat3 = [[1.0, t, t * t / (2.0 * m)], [0.0, 1.0, t / m], [0.0, 0.0, 1.0]];
+        let phi2 = mat_mul(&phi, &phi);
+        let phi3 = mat_mul(&phi2, &phi);
+        let p = (-2.0 * std::f64::consts::PI * observer_hz * t).exp();
+        // φ(Φ) = Φ³ − 3p Φ² + 3p² Φ − p³ I
+        let mut poly = [[0.0; 3]; 3];
+        for i in 0..3 {
+            for j in 0..3 {
+                let id = if i == j { 1.0 } else { 0.0 };
+                poly[i][j] = phi3[i][j] - 3.0 * p * phi2[i][j] + 3.0 * p * p * phi[i][j] - p * p * p * id;
+            }
+        }
+        // O = [HΦ; HΦ²; HΦ³] with H = [1 0 0]
+        let o: Mat3 = [phi[0], phi2[0], phi3[0]];
+        let oi = mat_inv(&o);
+        let mut gain = [0.0; 3];
+        for (i, g) in gain.iter_mut().enumerate() {
+            *g = (0..3).map(|k| poly[i][k] * oi[k][2]).sum();
+        }
+        let cap = ((plant.line_delay_s + horizon_s) / t).ceil() as usize + 4;
+        ModelObserver {
+            mass_kg: m,
+            control_area_m2: plant.control_area_m2,
+            rod_bias_force_n: plant.rod_bias_force_n,
+            cascade: plant.cascade,
+            delay_s: plant.line_delay_s,
+            period_s: t,
+            gain,
+            horizon_s,
+            commands: vec![0.0; cap],
+            count: 0,
+            pressure: Cascade::steady(0.0),
+            ticks: 0,
+            external_n: 0.0,
+            last_sample_m: f64::NAN,
+            unchanged_ticks: 0,
+            rest_ticks: (REST_DETECT_S / t).round().max(1.0) as u64,
+            at_rest: false,
+            position_m: 0.0,
+            velocity_now_m_s: 0.0,
+            disturbance_n: 0.0,
+            velocity_m_s: 0.0,
+        }
+    }
+
+    /// The command in force at the valve inlet during period j of the delayed
+    /// time axis (j < 0: before the first command, u = 0; beyond the last
+    /// command sent: the last one, held).
+    #[inline]
+    fn delayed_command(&self, j: i64) -> f64 {
+        if j < 0 || self.count == 0 {
+            return 0.0;
+        }
+        let j = (j as u64).min(self.count - 1);
+        let cap = self.commands.len() as u64;
+        if self.count - j > cap {
+            // older than the buffer (cannot happen with the capacity chosen)
+            return self.commands[((self.count - cap) % cap) as usize];
+        }
+        self.commands[(j % cap) as usize]
+    }
+
+    /// Advances the modelled pressure deviation `s` from t_a to t_b and returns
+    /// ∫ u_c dt over the interval [Pa s] (Simpson on each held piece).
+    fn integrate(&self, s: &mut CascadeState, t_a: f64, t_b: f64) -> f64 {
+        let t = self.period_s;
+        let mut sigma = t_a;
+        let mut total = 0.0;
+        let eps = 1e-9 * t;
+        while sigma < t_b - eps {
+            let j = ((sigma - self.delay_s + eps) / t).floor() as i64;
+            let end = (self.delay_s + (j + 1) as f64 * t).min(t_b);
+            let u = self.delayed_command(j);
+            let h = end - sigma;
+            let y0 = self.cascade.output(u, s);
+            self.cascade.advance(u, s, 0.5 * h);
+            let y1 = self.cascade.output(u, s);
+            self.cascade.advance(u, s, 0.5 * h);
+            let y2 = self.cascade.output(u, s);
+            total += h / 6.0 * (y0 + 4.0 * y1 + y2);
+            sigma = end;
+        }
+        total
+    }
+
+    /// Takes the encoder sample of this tick; returns the estimate [m/s].
+    pub fn update(&mut self, position_m: f64) -> f64 {
+        let t = self.period_s;
+        if position_m == self.last_sample_m {
+            self.unchanged_ticks += 1;
+        } else {
+            self.unchanged_ticks = 0;
+        }
+        self.last_sample_m = position_m;
+        if self.ticks == 0 {
+            self.position_m = position_m;
+            self.velocity_now_m_s = 0.0;
+            self.disturbance_n = 0.0;
+        } else {
+            let t_a = (self.ticks - 1) as f64 * t;
+            let mut s = self.pressure;
+            let impulse = self.integrate(&mut s, t_a, t_a + t);
+            self.pressure = s;
+            let force = self.control_area_m2 * impulse / t + self.rod_bias_force_n + self.external_n;
+            self.at_rest = self.unchanged_ticks >= self.rest_ticks;
+            if self.at_rest {
+                // zero-velocity update: friction holds the modelled force
+                self.position_m = position_m;
+                self.velocity_now_m_s = 0.0;
+                self.disturbance_n = -force;
+            } else {
+                let acc = (force + self.disturbance_n) / self.mass_kg;
+                let x_bar = self.position_m + self.velocity_now_m_s * t + 0.5 * acc * t * t;
+                let v_bar = self.velocity_now_m_s + acc * t;
+                let r = position_m - x_bar;
+                self.position_m = x_bar + self.gain[0] * r;
+                self.velocity_now_m_s = v_bar + self.gain[1] * r;
+                self.disturbance_n += self.gain[2] * r;
+            }
+        }
+        let t_now = self.ticks as f64 * t;
+        self.ticks += 1;
+        self.velocity_m_s = self.velocity_now_m_s;
+        if self.horizon_s > 0.0 && !self.at_rest {
+            let mut s = self.pressure;
+            let impulse = self.integrate(&mut s, t_now, t_now + self.horizon_s);
+            let other = (self.rod_bias_force_n + self.external_n + self.disturbance_n) * self.horizon_s;
+            self.velocity_m_s += (self.control_area_m2 * impulse + other) / self.mass_kg;
+        }
+        self.velocity_m_s
+    }
+
+    /// Records the command u sent at this tick [Pa] and the measured external
+    /// force (NaN: none) [N].
+    pub fn command(&mut self, u_pa: f64, external_force_n: f64) {
+        let cap = self.commands.len() as u64;
+        self.commands[(self.count % cap) as usize] = u_pa;
+        self.count += 1;
+        self.external_n = if external_force_n.is_finite() { external_force_n } else { 0.0 };
+    }
+
+    pub fn reset(&mut self) {
+        self.commands.iter_mut().for_each(|c| *c = 0.0);
+        self.count = 0;
+        self.pressure = Cascade::steady(0.0);
+        self.ticks = 0;
+        self.external_n = 0.0;
+        self.last_sample_m = f64::NAN;
+        self.unchanged_ticks = 0;
+        self.at_rest = false;
+        self.position_m = 0.0;
+        self.velocity_now_m_s = 0.0;
+        self.disturbance_n = 0.0;
+        self.velocity_m_s = 0.0;
     }
 }
 
@@ -138,6 +442,12 @@ pub struct Smc1Params {
     pub amplitude_pa: f64,
     /// velocity-estimate filter cutoff [Hz]
     pub velocity_filter_hz: f64,
+    /// bandwidth of the model-based velocity observer, 0 = filtered difference instead [Hz]
+    #[serde(default)]
+    pub velocity_observer_hz: f64,
+    /// observer only: the velocity estimate is the one predicted this far ahead [s]
+    #[serde(default)]
+    pub velocity_horizon_s: f64,
     /// add the measured external force to the feed-forward u0
     #[serde(default = "yes")]
     pub force_feedforward: bool,
@@ -159,6 +469,12 @@ pub struct Smc2Params {
     pub switch_velocity_m_s: f64,
     /// velocity-estimate filter cutoff [Hz]
     pub velocity_filter_hz: f64,
+    /// bandwidth of the model-based velocity observer, 0 = filtered difference instead [Hz]
+    #[serde(default)]
+    pub velocity_observer_hz: f64,
+    /// observer only: the velocity estimate is the one predicted this far ahead [s]
+    #[serde(default)]
+    pub velocity_horizon_s: f64,
     #[serde(default = "yes")]
     pub force_feedforward: bool,
 }
@@ -180,6 +496,12 @@ pub struct Smc3Params {
     pub friction_sign_velocity_m_s: f64,
     /// velocity-estimate filter cutoff [Hz]
     pub velocity_filter_hz: f64,
+    /// bandwidth of the model-based velocity observer, 0 = filtered difference instead [Hz]
+    #[serde(default)]
+    pub velocity_observer_hz: f64,
+    /// observer only: the velocity estimate is the one predicted this far ahead [s]
+    #[serde(default)]
+    pub velocity_horizon_s: f64,
     #[serde(default = "yes")]
     pub force_feedforward: bool,
 }
@@ -200,12 +522,34 @@ pub struct PidParams {
     pub output_limit_pa: f64,
     /// velocity-estimate filter cutoff [Hz]
     pub velocity_filter_hz: f64,
+    /// bandwidth of the model-based velocity observer, 0 = filtered difference instead [Hz]
+    #[serde(default)]
+    pub velocity_observer_hz: f64,
+    /// observer only: the velocity estimate is the one predicted this far ahead [s]
+    #[serde(default)]
+    pub velocity_horizon_s: f64,
     #[serde(default = "yes")]
     pub force_feedforward: bool,
 }
 
 fn yes() -> bool {
     true
+}
+
+/// The observer's bandwidth must stay below a quarter of the 500 Hz-class
+/// sampling rate for the pole placement to make sense; the horizon is bounded
+/// to a second (the commands it replays are kept for the delay plus the horizon).
+fn check_observer(observer_hz: f64, horizon_s: f64) -> Result<()> {
+    check_range("velocity_observer_hz", observer_hz, 0.0, 100.0)?;
+    check_range("velocity_horizon_s", horizon_s, 0.0, 1.0)?;
+    if horizon_s > 0.0 && observer_hz == 0.0 {
+        return Err(Error::input(
+            "velocity_horizon_s",
+            horizon_s,
+            "0 unless velocity_observer_hz > 0 (only the model-based observer predicts)",
+        ));
+    }
+    Ok(())
 }
 
 /// A controller description, as in a controller TOML file (`kind = "smc1"` …).
@@ -276,6 +620,7 @@ impl ControllerConfig {
                 check_positive("boundary_layer_m", p.boundary_layer_m)?;
                 check_positive("amplitude_pa", p.amplitude_pa)?;
                 check_positive("velocity_filter_hz", p.velocity_filter_hz)?;
+                check_observer(p.velocity_observer_hz, p.velocity_horizon_s)?;
             }
             ControllerConfig::Smc2(p) => {
                 check_positive("surface_time_constant_s", p.surface_time_constant_s)?;
@@ -291,6 +636,7 @@ impl ControllerConfig {
                 }
                 check_positive("switch_velocity_m_s", p.switch_velocity_m_s)?;
                 check_positive("velocity_filter_hz", p.velocity_filter_hz)?;
+                check_observer(p.velocity_observer_hz, p.velocity_horizon_s)?;
             }
             ControllerConfig::Smc3(p) => {
                 check_positive("surface_time_constant_s", p.surface_time_constant_s)?;
@@ -299,6 +645,7 @@ impl ControllerConfig {
                 check_range("coulomb_estimate_n", p.coulomb_estimate_n, 0.0, 1e6)?;
                 check_positive("friction_sign_velocity_m_s", p.friction_sign_velocity_m_s)?;
                 check_positive("velocity_filter_hz", p.velocity_filter_hz)?;
+                check_observer(p.velocity_observer_hz, p.velocity_horizon_s)?;
             }
             ControllerConfig::Pid(p) => {
                 check_range("kp_pa_per_m", p.kp_pa_per_m, 0.0, 1e12)?;
@@ -307,6 +654,7 @@ impl ControllerConfig {
                 check_range("integral_limit_pa", p.integral_limit_pa, 0.0, 1e9)?;
                 check_positive("output_limit_pa", p.output_limit_pa)?;
                 check_positive("velocity_filter_hz", p.velocity_filter_hz)?;
+                check_observer(p.velocity_observer_hz, p.velocity_horizon_s)?;
             }
         }
         Ok(())
@@ -347,7 +695,16 @@ pub struct Smc1 {
 
 impl Smc1 {
     pub fn new(params: Smc1Params, plant: PlantKnowledge) -> Self {
-        Smc1 { velocity: VelocityEstimator::new(params.velocity_filter_hz, plant.period_s), params, plant }
+        Smc1 {
+            velocity: VelocityEstimator::for_params(
+                params.velocity_filter_hz,
+                params.velocity_observer_hz,
+                params.velocity_horizon_s,
+                &plant,
+            ),
+            params,
+            plant,
+        }
     }
 }
 
@@ -357,7 +714,9 @@ impl Controller for Smc1 {
         let p = &self.params;
         let s = (m.position_m - m.setpoint_m) + p.surface_time_constant_s * v;
         let u_prime = -p.amplitude_pa * sat(s / p.boundary_layer_m);
-        u_prime - self.plant.feedforward_pa(m.external_force_n, p.force_feedforward)
+        let u = u_prime - self.plant.feedforward_pa(m.external_force_n, p.force_feedforward);
+        self.velocity.command(u, m.external_force_n);
+        u
     }
     fn reset(&mut self) {
         self.velocity.reset();
@@ -377,7 +736,16 @@ pub struct Smc2 {
 
 impl Smc2 {
     pub fn new(params: Smc2Params, plant: PlantKnowledge) -> Self {
-        Smc2 { velocity: VelocityEstimator::new(params.velocity_filter_hz, plant.period_s), params, plant }
+        Smc2 {
+            velocity: VelocityEstimator::for_params(
+                params.velocity_filter_hz,
+                params.velocity_observer_hz,
+                params.velocity_horizon_s,
+                &plant,
+            ),
+            params,
+            plant,
+        }
     }
 }
 
@@ -388,7 +756,9 @@ impl Controller for Smc2 {
         let beta = if v.abs() <= p.switch_velocity_m_s { p.amplitude_slow_pa } else { p.amplitude_fast_pa };
         let s = (m.position_m - m.setpoint_m) + p.surface_time_constant_s * v;
         let u_prime = -beta * sat(s / p.boundary_layer_m);
-        u_prime - self.plant.feedforward_pa(m.external_force_n, p.force_feedforward)
+        let u = u_prime - self.plant.feedforward_pa(m.external_force_n, p.force_feedforward);
+        self.velocity.command(u, m.external_force_n);
+        u
     }
     fn reset(&mut self) {
         self.velocity.reset();
@@ -408,7 +778,16 @@ pub struct Smc3 {
 
 impl Smc3 {
     pub fn new(params: Smc3Params, plant: PlantKnowledge) -> Self {
-        Smc3 { velocity: VelocityEstimator::new(params.velocity_filter_hz, plant.period_s), params, plant }
+        Smc3 {
+            velocity: VelocityEstimator::for_params(
+                params.velocity_filter_hz,
+                params.velocity_observer_hz,
+                params.velocity_horizon_s,
+                &plant,
+            ),
+            params,
+            plant,
+        }
     }
 }
 
@@ -425,7 +804,9 @@ impl Controller for Smc3 {
         let friction_term = p.coulomb_estimate_n * sat(v / p.friction_sign_velocity_m_s) / k.control_area_m2;
         let inertia_term = -k.mass_kg / (a * k.control_area_m2) * v;
         let u_prime = friction_term + inertia_term - p.amplitude_pa * sat(s / p.boundary_layer_m);
-        u_prime - k.feedforward_pa(m.external_force_n, p.force_feedforward)
+        let u = u_prime - k.feedforward_pa(m.external_force_n, p.force_feedforward);
+        self.velocity.command(u, m.external_force_n);
+        u
     }
     fn reset(&mut self) {
         self.velocity.reset();
@@ -448,7 +829,12 @@ pub struct Pid {
 impl Pid {
     pub fn new(params: PidParams, plant: PlantKnowledge) -> Self {
         Pid {
-            velocity: VelocityEstimator::new(params.velocity_filter_hz, plant.period_s),
+            velocity: VelocityEstimator::for_params(
+                params.velocity_filter_hz,
+                params.velocity_observer_hz,
+                params.velocity_horizon_s,
+                &plant,
+            ),
             params,
             plant,
             integral_m_s: 0.0,
@@ -466,8 +852,10 @@ impl Controller for Pid {
             self.integral_m_s = (self.integral_m_s + e * self.plant.period_s).clamp(-bound, bound);
         }
         let u_prime = -(p.kp_pa_per_m * e + p.ki_pa_per_m_s * self.integral_m_s + p.kd_pa_s_per_m * v);
-        u_prime.clamp(-p.output_limit_pa, p.output_limit_pa)
-            - self.plant.feedforward_pa(m.external_force_n, p.force_feedforward)
+        let u = u_prime.clamp(-p.output_limit_pa, p.output_limit_pa)
+            - self.plant.feedforward_pa(m.external_force_n, p.force_feedforward);
+        self.velocity.command(u, m.external_force_n);
+        u
     }
     fn reset(&mut self) {
         self.velocity.reset();
@@ -475,5 +863,150 @@ impl Controller for Pid {
     }
     fn velocity_estimate(&self) -> f64 {
         self.velocity.velocity_m_s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plant::Plant;
+
+    fn rig(overrides: &[(&str, &str)]) -> Rig {
+        let o: Vec<(String, String)> = overrides.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
+        Rig::builtin("desai2011", &o).unwrap().unwrap()
+    }
+
+    #[test]
+    fn filtered_difference_follows_a_ramp() {
+        let mut e = VelocityEstimator::new(10.0, 0.002);
+        let slope = 0.03;
+        let mut v = 0.0;
+        for k in 0..500 {
+            v = e.update(0.01 + slope * k as f64 * 0.002);
+        }
+        assert!((v - slope).abs() < 1e-9 * slope.max(1.0), "{v}");
+    }
+
+    #[test]
+    fn observer_error_poles_are_where_they_were_placed() {
+        let k = PlantKnowledge::from_rig(&rig(&[]));
+        let f = 30.0;
+        let o = ModelObserver::new(&k, f, 0.0);
+        let (t, m) = (k.period_s, k.mass_kg);
+        let phi: Mat3 = [[1.0, t, t * t / (2.0 * m)], [0.0, 1.0, t / m], [0.0, 0.0, 1.0]];
+        // error dynamics (I − L H) Φ
+        let mut a = phi;
+        for i in 0..3 {
+            for j in 0..3 {
+                a[i][j] -= o.gain[i] * phi[0][j];
+            }
+        }
+        let p = (-2.0 * std::f64::consts::PI * f * t).exp();
+        let trace = a[0][0] + a[1][1] + a[2][2];
+        let minors = a[0][0] * a[1][1] - a[0][1] * a[1][0] + a[0][0] * a[2][2] - a[0][2] * a[2][0] + a[1][1] * a[2][2]
+            - a[1][2] * a[2][1];
+        let d = a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1]) - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0])
+            + a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0]);
+        // (z − p)³ = z³ − 3p z² + 3p² z − p³
+        assert!((trace - 3.0 * p).abs() < 1e-9, "{trace}");
+        assert!((minors - 3.0 * p * p).abs() < 1e-9, "{minors}");
+        assert!((d - p * p * p).abs() < 1e-9, "{d}");
+    }
+
+    #[test]
+    fn mat_inv_inverts() {
+        let a: Mat3 = [[2.0, 1.0, 0.5], [0.0, 3.0, 1.0], [1.0, 0.0, 4.0]];
+        let p = mat_mul(&a, &mat_inv(&a));
+        for i in 0..3 {
+            for j in 0..3 {
+                assert!((p[i][j] - if i == j { 1.0 } else { 0.0 }).abs() < 1e-12);
+            }
+        }
+    }
+
+    #[test]
+    fn observer_reports_the_slope_of_a_ramp_after_its_transient() {
+        // No command beyond the nominal pressures: the modelled force is the rod
+        // bias, which the disturbance state absorbs; the ramp's slope remains.
+        let k = PlantKnowledge::from_rig(&rig(&[]));
+        let mut e = VelocityEstimator::with_observer(&k, 30.0, 0.0);
+        let slope = 0.02;
+        let mut v = 0.0;
+        for i in 0..1000 {
+            let x = 0.01 + slope * i as f64 * k.period_s;
+            v = e.update(x);
+            e.command(0.0, f64::NAN);
+        }
+        assert!((v - slope).abs() < 1e-6, "{v}");
+        let o = e.observer.as_ref().unwrap();
+        assert!((o.disturbance_n + k.rod_bias_force_n).abs() < 1e-3, "{}", o.disturbance_n);
+    }
+
+    #[test]
+    fn observer_holds_zero_at_rest() {
+        let k = PlantKnowledge::from_rig(&rig(&[]));
+        let mut e = VelocityEstimator::with_observer(&k, 30.0, 0.0265);
+        for i in 0..200 {
+            let v = e.update(0.05);
+            e.command(if i % 2 == 0 { 3000.0 } else { -3000.0 }, f64::NAN);
+            if i as f64 * k.period_s > 1.5 * REST_DETECT_S {
+                assert_eq!(v, 0.0);
+            }
+        }
+    }
+
+    /// Drives the frictionless plant with a known command sequence and checks
+    /// the observer's velocity now, and its prediction a line delay ahead,
+    /// against the plant's true velocity.
+    #[test]
+    fn observer_tracks_and_predicts_the_frictionless_plant() {
+        let r = rig(&[
+            ("friction.coulomb_n", "0"),
+            ("friction.stribeck_n", "0"),
+            ("friction.viscous_n_s_per_m", "0"),
+            ("piston.initial_position_m", "0.07"),
+        ]);
+        let plant = Plant::new(&r).unwrap();
+        let k = PlantKnowledge::from_rig(&r);
+        let h = r.line.delay_s;
+        let mut now = VelocityEstimator::with_observer(&k, 30.0, 0.0);
+        let mut ahead = VelocityEstimator::with_observer(&k, 30.0, h);
+        let mut s = plant.initial_state();
+        let n = 400;
+        let (mut v_true, mut v_now, mut v_pred) = (vec![], vec![], vec![]);
+        for i in 0..n {
+            let t = i as f64 * plant.period_s;
+            let x = plant.encoder_counts(&s) as f64 * plant.count_m;
+            v_true.push(s.piston.v_m_s);
+            v_now.push(now.update(x));
+            v_pred.push(ahead.update(x));
+            // hold the piston near its start: bias compensation plus a slow sine
+            let u = -k.rod_bias_force_n / k.control_area_m2 + 400.0 * (2.0 * std::f64::consts::PI * 2.0 * t).sin();
+            now.command(u, f64::NAN);
+            ahead.command(u, f64::NAN);
+            let (_, _, p1) = plant.command_path.realise(plant.nominal_pa + u);
+            let (_, _, p2) = plant.command_path.realise(plant.nominal_pa - u);
+            plant.set_commands(&mut s, p1, p2);
+            for _ in 0..plant.substeps {
+                plant.step(&mut s);
+            }
+        }
+        let lead = (h / plant.period_s).round() as usize;
+        let peak = v_true.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        assert!(peak > 0.02, "{peak}");
+        for i in 150..n - lead {
+            assert!((v_now[i] - v_true[i]).abs() < 0.05 * peak, "now at {i}: {} vs {}", v_now[i], v_true[i]);
+            assert!((v_pred[i] - v_true[i + lead]).abs() < 0.05 * peak, "ahead at {i}: {} vs {}", v_pred[i], v_true[i + lead]);
+        }
+    }
+
+    #[test]
+    fn observer_parameters_are_validated() {
+        let text = include_str!("../../../controllers/smc1.toml");
+        let o = |k: &str, v: &str| vec![(k.to_string(), v.to_string())];
+        assert!(ControllerConfig::from_toml_str(text, &o("velocity_observer_hz", "-1")).is_err());
+        assert!(ControllerConfig::from_toml_str(text, &o("velocity_horizon_s", "2")).is_err());
+        let both = vec![("velocity_observer_hz".to_string(), "0".to_string()), ("velocity_horizon_s".to_string(), "0.02".to_string())];
+        assert!(ControllerConfig::from_toml_str(text, &both).is_err());
     }
 }

@@ -13,12 +13,16 @@
 //! Balances (per unit length, `u = q/(ρA)`):
 //!
 //! * mass:     `∂(ρA)/∂t + ∂q/∂x = 0`
-//! * momentum: `∂q/∂t = −A ∂p/∂x − κ(Re) q` (the convective flux `∂(q u)/∂x`,
-//!   of relative size Mach², is neglected: with it the explicit scheme loses
-//!   robustness for large inlet steps),
-//!   with `κ = φ(Re)·32 μ/(ρ D²)`, `Re = |q| D/(A μ)`, `φ = 1` (laminar,
+//! * momentum: `∂q/∂t = −A ∂p/∂x − κ_l (φ(Re) q + Σ_j y_j)` (the convective
+//!   flux `∂(q u)/∂x`, of relative size Mach², is neglected: with it the
+//!   explicit scheme loses robustness for large inlet steps), with
+//!   `κ_l = 32 μ/(ρ D²)`, `Re = |q| D/(A μ)`, `φ = 1` (laminar,
 //!   Hagen–Poiseuille) below `Re = 2000`, `φ = 0.316 Re^0.75 / 64` (Blasius)
 //!   above `Re = 4000` and a smoothstep blend in between;
+//! * unsteady laminar friction (exponential-sum form of Zielke's weighting
+//!   function): `dy_j/dt = −n_j (ν/r²) y_j + m_j dq/dt`, 8 terms fitted to the
+//!   linear theory's Bessel viscous factor (see `UNSTEADY_M`); without them the
+//!   wave front is not dispersed enough and arrives ~10 % early;
 //! * energy (gas in the line, `γ > 1`): `V_c/(γ−1)·dp_i/dt = c_p Σ q T_upwind + Q_wall`,
 //!   with the wall heat flow relaxing the cell temperature to the wall
 //!   temperature with the time constant `τ = ρ D² Pr/(4 Nu γ μ)`, `Nu = 8`
@@ -43,7 +47,14 @@
 //! added to one control volume and taken from its neighbour.
 //!
 //! `friction = false` makes the line lossless: no wall friction and no wall heat
-//! transfer (adiabatic gas in the line when `heat_capacity_ratio > 1`).
+//! transfer (adiabatic gas in the line when `heat_capacity_ratio > 1`). It is
+//! meant for small-signal tests: large steps on a lossless line are not physical
+//! (the reflected expansion can drive pressures negative) and can blow up.
+//!
+//! Large inlet steps (1 → 7 bar) on a lossy line are stable at the limit of
+//! [`check_time_step`] / [`time_step_limit`], which has margins for compression
+//! heating and flow speed; at the bare state-dependent limit
+//! [`DistributedLine::max_stable_dt`] they may not be.
 //!
 //! `step` does not allocate: all state and scratch arrays are allocated in `new`.
 
@@ -310,17 +321,19 @@ impl DistributedLine {
                 let re = q.abs() * self.diameter / (a * self.mu);
                 let kappa_s = friction_factor_ratio(re) * kappa_l;
                 let y = &mut self.unsteady[k * UNSTEADY_TERMS..(k + 1) * UNSTEADY_TERMS];
+                let mut c = [0.0; UNSTEADY_TERMS];
                 let mut sum_cm = 0.0;
                 let mut sum_rest = 0.0;
+                let h = dt * 0.125 * kappa_l;
                 for j in 0..UNSTEADY_TERMS {
-                    let c = 1.0 / (1.0 + dt * UNSTEADY_N[j] * 0.125 * kappa_l);
-                    sum_cm += c * UNSTEADY_M[j];
-                    sum_rest += c * (y[j] - UNSTEADY_M[j] * q);
+                    c[j] = 1.0 / (1.0 + h * UNSTEADY_N[j]);
+                    sum_cm += c[j] * UNSTEADY_M[j];
+                    sum_rest += c[j] * (y[j] - UNSTEADY_M[j] * q);
                 }
                 let q_new = (q + dt * drive - dt * kappa_l * sum_rest) / (1.0 + dt * kappa_s + dt * kappa_l * sum_cm);
+                let dq = q_new - q;
                 for j in 0..UNSTEADY_TERMS {
-                    let c = 1.0 / (1.0 + dt * UNSTEADY_N[j] * 0.125 * kappa_l);
-                    y[j] = c * (y[j] + UNSTEADY_M[j] * (q_new - q));
+                    y[j] = c[j] * (y[j] + UNSTEADY_M[j] * dq);
                 }
                 self.flow[k] = q_new;
             } else {

@@ -182,7 +182,7 @@ mod tests {
         let b = h(-50.0) / ((-50.0) * (-50.0 + 32.0));
         let cc = h(-32.0) / ((-32.0) * (-32.0 + 50.0));
         let mut s = Cascade::steady(0.0);
-        let mut t = 0.0;
+        let mut t: f64 = 0.0;
         for _ in 0..300 {
             c.advance(1.0, &mut s, 7e-4);
             t += 7e-4;

@@ -8,12 +8,8 @@ form of the paper's eq. (5):
 
 with τ the delay (s), p the pole (rad/s) and g the high-frequency gain (the
 jump at t = τ).  The response must be normalised (0 before the step, 1 at the
-end).  The fit is a least-squares one (scipy.optimize.least_squares) started
-from a scan over τ; the standard uncertainties are the square roots of the
-diagonal of s² (JᵀJ)⁻¹, J the Jacobian at the optimum and s² the residual
-variance with n − 3 degrees of freedom.  The jump at τ is not differentiable in
-τ, so J carries τ's information only through the exponential tail: the stated
-uncertainty of τ is reliable when the samples are dense compared with 1/p.
+end).  See `fit_foptd` for how the sampled jump is handled and what the
+standard uncertainties mean.
 """
 
 from __future__ import annotations
@@ -48,20 +44,36 @@ def foptd_step(t_s, delay_s: float, pole_rad_s: float, hf_gain: float) -> np.nda
     return np.where(tt >= 0.0, 1.0 - (1.0 - hf_gain) * np.exp(-pole_rad_s * np.maximum(tt, 0.0)), 0.0)
 
 
-def _jacobian(t: np.ndarray, x: np.ndarray) -> np.ndarray:
-    tau, p, g = x
-    tt = t - tau
-    on = tt >= 0.0
-    e = np.where(on, np.exp(-p * np.maximum(tt, 0.0)), 0.0)
-    j = np.empty((t.size, 3))
-    j[:, 0] = -(1.0 - g) * p * e
-    j[:, 1] = (1.0 - g) * np.where(on, tt, 0.0) * e
-    j[:, 2] = e
-    return j
+def _tail_fit(t: np.ndarray, y: np.ndarray, t_ref: float, p_lo: float, p_hi: float) -> tuple[float, float, float]:
+    """Best (p, B) of 1 − B e^{−p (t − t_ref)} on the samples given; returns (cost, p, B)."""
+    tt = t - t_ref
+    one_minus = 1.0 - y
+
+    def profile(log_p: float) -> tuple[float, float]:
+        e = np.exp(-np.exp(log_p) * tt)
+        b = float(e @ one_minus) / float(e @ e)
+        r = one_minus - b * e
+        return float(r @ r), b
+
+    res = optimize.minimize_scalar(lambda lp: profile(lp)[0], bounds=(np.log(p_lo), np.log(p_hi)), method="bounded", options={"xatol": 1e-6})
+    cost, b = profile(float(res.x))
+    return cost, float(np.exp(res.x)), b
 
 
 def fit_foptd(t_s, response) -> FoptdFit:
-    """Fits the model to a normalised step response sampled at `t_s`."""
+    """Fits the model to a normalised step response sampled at `t_s`.
+
+    With point samples the jump only tells in which sampling interval
+    (t_{j−1}, t_j] the delay lies, and within that interval τ and g trade off
+    exactly (the tail depends on (1 − g) e^{p τ} only).  The fit therefore scans
+    the interval j, fits the tail 1 − B e^{−p (t − t_j)} on t ≥ t_j by least
+    squares (scipy.optimize.least_squares, analytic Jacobian), takes the samples
+    before t_j as predicted 0, and keeps the best j.  It reports τ at the
+    interval's midpoint with the standard uncertainty Δ/√12 of a uniform position
+    in it; p and B carry the Jacobian uncertainties s² (JᵀJ)⁻¹ (s² the residual
+    variance over all samples, n − 3 degrees of freedom); g = 1 − B e^{−p (t_j − τ)}
+    combines both by linear propagation.
+    """
     t = np.asarray(t_s, dtype=float).ravel()
     y = np.asarray(response, dtype=float).ravel()
     if t.size != y.size:
@@ -73,57 +85,53 @@ def fit_foptd(t_s, response) -> FoptdFit:
     if np.any(np.diff(t) <= 0):
         raise InputError("t_s: got times that do not increase; allowed: strictly increasing times")
 
-    span = t[-1] - t[0]
+    span = float(t[-1] - t[0])
+    p_lo, p_hi = 1e-3 / span, 1e3 / float(np.min(np.diff(t)))
+    pre_cost = np.concatenate([[0.0], np.cumsum(y * y)])  # Σ y² of the samples before j
+    best = None
+    for j in range(1, t.size - 3):
+        cost, p, b = _tail_fit(t[j:], y[j:], t[j], p_lo, p_hi)
+        total = cost + pre_cost[j]
+        if best is None or total < best[0]:
+            best = (total, j, p, b)
+    assert best is not None
+    _, j, p0, b0 = best
+
+    tt = t[j:] - t[j]
+    yt = y[j:]
 
     def residual(x):
-        return foptd_step(t, *x) - y
+        return 1.0 - x[1] * np.exp(-x[0] * tt) - yt
 
-    # scan the delay; for each τ the best (p, g) follows from a short 2-parameter fit
-    best = None
-    for tau in np.linspace(t[0], t[0] + 0.8 * span, 81):
-        after = t >= tau
-        if after.sum() < 3:
-            continue
-        tail = 1.0 - y[after]
-        g0 = float(np.clip(y[after][0], 0.0, 0.99))
-        # initial pole from the area under the tail: ∫(1 − y) = (1 − g)/p
-        area = float(np.trapezoid(np.clip(tail, 0.0, None), t[after])) if hasattr(np, "trapezoid") else float(np.trapz(np.clip(tail, 0.0, None), t[after]))
-        p0 = (1.0 - g0) / area if area > 0 else 10.0 / span
-        x0 = np.array([tau, max(p0, 1e-3 / span), g0])
-        cost = 0.5 * float(np.sum(residual(x0) ** 2))
-        if best is None or cost < best[0]:
-            best = (cost, x0)
-    assert best is not None
+    def jacobian(x):
+        e = np.exp(-x[0] * tt)
+        return np.column_stack([x[1] * tt * e, -e])
 
-    lower = np.array([t[0] - span, 1e-9, -10.0])
-    upper = np.array([t[-1], np.inf, 0.9999])
-    x_start = np.clip(best[1], lower + 1e-12, upper - 1e-12)
-    sol = optimize.least_squares(residual, x_start, jac=lambda x: _jacobian(t, x), bounds=(lower, upper), method="trf", x_scale="jac")
-    # polish: a few more starts around the optimum's delay (the cost jumps at samples)
-    for dtau in (-2, -1, 1, 2):
-        i = np.searchsorted(t, sol.x[0])
-        j = int(np.clip(i + dtau, 0, t.size - 1))
-        x1 = np.clip(np.array([t[j], sol.x[1], sol.x[2]]), lower + 1e-12, upper - 1e-12)
-        other = optimize.least_squares(residual, x1, jac=lambda x: _jacobian(t, x), bounds=(lower, upper), method="trf", x_scale="jac")
-        if other.cost < sol.cost:
-            sol = other
-
-    tau, p, g = (float(v) for v in sol.x)
-    r = residual(sol.x)
+    sol = optimize.least_squares(residual, np.array([p0, b0]), jac=jacobian, method="lm")
+    p, b = (float(v) for v in sol.x)
+    r_all = np.concatenate([y[:j], residual(sol.x)])
     dof = max(t.size - 3, 1)
-    s2 = float(np.sum(r * r)) / dof
-    jac = _jacobian(t, sol.x)
+    s2 = float(r_all @ r_all) / dof
+    jac = jacobian(sol.x)
     try:
         cov = s2 * np.linalg.inv(jac.T @ jac)
-        std = np.sqrt(np.abs(np.diag(cov)))
     except np.linalg.LinAlgError:
-        std = np.full(3, np.inf)
+        cov = np.full((2, 2), np.inf)
+
+    width = float(t[j] - t[j - 1])
+    tau = float(t[j] - 0.5 * width)
+    tau_std = width / np.sqrt(12.0)
+    h = t[j] - tau
+    eh = np.exp(-p * h)
+    g = 1.0 - b * eh
+    dg = np.array([b * h * eh, -eh])  # ∂g/∂p, ∂g/∂B
+    g_var = float(dg @ cov @ dg) + (b * p * eh * tau_std) ** 2
     return FoptdFit(
         delay_s=tau,
         pole_rad_s=p,
-        hf_gain=g,
-        delay_std_s=float(std[0]),
-        pole_std_rad_s=float(std[1]),
-        hf_gain_std=float(std[2]),
-        rms_residual=float(np.sqrt(np.mean(r * r))),
+        hf_gain=float(g),
+        delay_std_s=float(tau_std),
+        pole_std_rad_s=float(np.sqrt(abs(cov[0, 0]))),
+        hf_gain_std=float(np.sqrt(abs(g_var))),
+        rms_residual=float(np.sqrt(np.mean(r_all * r_all))),
     )

@@ -1,0 +1,210 @@
+"""CLI commands of the simulator: simulate, compare, step-response."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+
+def _add_rig_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--rig", default="desai2011", help="built-in rig name or rig TOML file (default: desai2011)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help="override a rig value, e.g. --set piston.mass_kg=0.8 (repeatable)")
+
+
+def _add_profile_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--profile", default="fig6", help="fig6, or a profile file: CSV (t_s,setpoint_mm) or TOML")
+    p.add_argument("--hold-s", type=float, default=10.0, help="for a CSV profile: hold after the last row [s] (default 10)")
+
+
+def register(sub) -> None:
+    p = sub.add_parser("simulate", help="simulate a controller on a rig over a profile")
+    _add_rig_args(p)
+    p.add_argument("--controller", default="smc1", help="smc1, smc2, smc3, pid, or a controller TOML file")
+    p.add_argument("--controller-set", dest="controller_overrides", action="append", default=[], metavar="KEY=VALUE", help="override a controller parameter (repeatable)")
+    _add_profile_args(p)
+    p.add_argument("--out", required=True, help="output directory (metrics.json, trace.csv, plot.png)")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("compare", help="SMC I, II, III and PID side by side against the paper's claims")
+    _add_rig_args(p)
+    _add_profile_args(p)
+    p.add_argument("--controllers", default="smc1,smc2,smc3,pid", help="comma-separated controllers (default smc1,smc2,smc3,pid)")
+    p.add_argument("--out", required=True, help="output directory")
+    p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("step-response", help="model step responses of the valve and line (Fig. 2)")
+    _add_rig_args(p)
+    p.add_argument("--component", choices=["valve", "line", "valve+line"], default="valve+line")
+    p.add_argument("--line-model", choices=["foptd", "distributed"], default="foptd", help="line model for valve+line (default foptd)")
+    p.add_argument("--duration-s", type=float, default=0.3)
+    p.add_argument("--dt-s", type=float, default=1e-4)
+    p.add_argument("--out", required=True, help="output directory (step.csv, step.png)")
+    p.set_defaults(func=cmd_step_response)
+
+
+def _write_run(out: Path, trace, metrics_extra: dict) -> dict:
+    metrics = trace.metrics()
+    doc = {
+        "controller": trace.controller,
+        "rig": trace.rig,
+        "profile": trace.profile.name,
+        "simulated_time_s": trace.simulated_time_s,
+        "wall_time_s": trace.wall_time_s,
+        **metrics_extra,
+        **metrics.to_dict(),
+    }
+    (out / "metrics.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
+    trace.to_csv(out / "trace.csv")
+    return doc
+
+
+def cmd_simulate(args) -> int:
+    from pneumri._output import atomic_output_dir
+    from pneumri.controllers import load_controller
+    from pneumri.profiles import load_profile
+    from pneumri.rig import load_rig
+    from pneumri.simulation import simulate
+
+    rig = load_rig(args.rig, args.overrides)
+    profile = load_profile(args.profile, args.hold_s)
+    controller = load_controller(args.controller, args.controller_overrides)
+    trace = simulate(rig, controller, profile)
+    with atomic_output_dir(args.out) as out:
+        doc = _write_run(out, trace, {})
+        (out / "rig.toml").write_text(rig.to_toml())
+        (out / "controller.toml").write_text(controller.to_toml())
+        trace.plot(out / "plot.png", title=f"{controller.kind.upper()} on {rig.name}, profile {profile.name}")
+    print(f"{controller.kind} on {rig.name}, {profile.name}: max final error {doc['max_final_error_mm']:.3f} mm, "
+          f"max p2p {_fmt(doc['max_p2p_oscillation_mm'])} mm, {trace.simulated_time_s:.1f} s simulated in {trace.wall_time_s:.3f} s -> {args.out}")
+    return 0
+
+
+def _fmt(x) -> str:
+    return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.3f}"
+
+
+#: the paper's claims (Sec. V) checked by `compare`: (controller, what, limit [mm])
+P2P_LIMIT_MM = {"smc1": 2.5, "smc2": 5.0, "smc3": 5.0}
+FINAL_ERROR_LIMIT_MM = 1.0
+
+
+def claims(results: dict) -> list[tuple[str, bool, str]]:
+    """The paper's claims against compare results {controller: metrics dict}:
+    (claim, passed, measured)."""
+    rows = []
+    for name, limit in P2P_LIMIT_MM.items():
+        m = results.get(name)
+        if m is None:
+            continue
+        errs = [s["final_error_mm"] for s in m["steps"]]
+        rows.append((f"{name.upper()}: final error < {FINAL_ERROR_LIMIT_MM:g} mm at every step", max(errs) < FINAL_ERROR_LIMIT_MM, f"max {max(errs):.3f} mm"))
+        p2p = m["max_p2p_oscillation_mm"]
+        ok = p2p is not None and p2p < limit
+        rows.append((f"{name.upper()}: peak-to-peak oscillation before settling < {limit:g} mm", ok, f"max {_fmt(p2p)} mm"))
+        rows.append((f"{name.upper()}: every step comes to rest", m["all_settled"], f"{sum(s['settled'] for s in m['steps'])}/{len(m['steps'])} steps"))
+        small = [s for s in m["steps"] if 0.5 <= abs(s["to_mm"] - s["from_mm"]) <= 2.0]
+        if small:
+            e = small[0]["final_error_mm"]
+            rows.append((f"{name.upper()}: the 1 mm step is reached within 1 mm", e < 1.0, f"error {e:.3f} mm"))
+    if all(n in results for n in P2P_LIMIT_MM):
+        p = {n: results[n]["max_p2p_oscillation_mm"] for n in P2P_LIMIT_MM}
+        best = p["smc1"] is not None and all(v is None or p["smc1"] <= v for v in p.values())
+        rows.append(("SMC I has the smallest oscillation of the three", best, ", ".join(f"{k} {_fmt(v)}" for k, v in p.items())))
+    return rows
+
+
+def cmd_compare(args) -> int:
+    import pandas as pd
+    from tqdm import tqdm
+
+    from pneumri._output import atomic_output_dir
+    from pneumri.controllers import load_controller
+    from pneumri.plots import plot_tracking
+    from pneumri.profiles import load_profile
+    from pneumri.rig import load_rig
+    from pneumri.simulation import simulate
+
+    rig = load_rig(args.rig, args.overrides)
+    profile = load_profile(args.profile, args.hold_s)
+    names = [n.strip() for n in args.controllers.split(",") if n.strip()]
+    controllers = [load_controller(n) for n in names]
+    traces = []
+    for c in tqdm(controllers, desc="simulating", unit="controller", disable=None):
+        traces.append(simulate(rig, c, profile))
+    results = {}
+    rows = []
+    with atomic_output_dir(args.out) as out:
+        for name, tr in zip(names, traces):
+            m = tr.metrics().to_dict()
+            results[tr.controller] = m
+            run_dir = out / name
+            run_dir.mkdir()
+            _write_run(run_dir, tr, {})
+            for s in m["steps"]:
+                rows.append({"controller": tr.controller, **s})
+        steps = pd.DataFrame(rows)
+        steps.to_csv(out / "steps.csv", index=False, float_format="%.4f")
+        summary = pd.DataFrame([
+            {
+                "controller": n,
+                "max_final_error_mm": results[n]["max_final_error_mm"],
+                "max_p2p_oscillation_mm": results[n]["max_p2p_oscillation_mm"],
+                "all_settled": results[n]["all_settled"],
+                "paper_p2p_claim_mm": P2P_LIMIT_MM.get(n),
+                "paper_final_error_claim_mm": FINAL_ERROR_LIMIT_MM if n in P2P_LIMIT_MM else None,
+            }
+            for n in results
+        ])
+        summary.to_csv(out / "metrics.csv", index=False, float_format="%.4f")
+        checks = claims(results)
+        md = [f"# Controller comparison on `{rig.name}`, profile `{profile.name}`", "",
+              "| controller | max final error [mm] | max p2p oscillation [mm] | all settled | paper: p2p < [mm] | paper: error < [mm] |",
+              "|---|---|---|---|---|---|"]
+        for _, r in summary.iterrows():
+            claim_p2p = "" if pd.isna(r["paper_p2p_claim_mm"]) else f"{r['paper_p2p_claim_mm']:g}"
+            claim_err = "" if pd.isna(r["paper_final_error_claim_mm"]) else f"{r['paper_final_error_claim_mm']:g}"
+            md.append(f"| {r['controller']} | {r['max_final_error_mm']:.3f} | {_fmt(r['max_p2p_oscillation_mm'])} | {r['all_settled']} | {claim_p2p} | {claim_err} |")
+        md += ["", "## Per step", "", "| controller | step [mm] | final error [mm] | overshoot [mm] | p2p [mm] | settling ±1 mm [s] | settled |", "|---|---|---|---|---|---|---|"]
+        for r in rows:
+            md.append(f"| {r['controller']} | {r['from_mm']:.1f} → {r['to_mm']:.1f} | {r['final_error_mm']:.3f} | {r['overshoot_mm']:.3f} | {_fmt(r['p2p_oscillation_mm'])} | {_fmt(r['settling_time_s'])} | {r['settled']} |")
+        md += ["", "## The paper's claims (Sec. V)", ""]
+        for claim, ok, measured in checks:
+            md.append(f"- {'PASS' if ok else 'FAIL'}: {claim} ({measured})")
+        (out / "metrics.md").write_text("\n".join(md) + "\n")
+        plot_tracking(traces, out / "compare.png")
+    print("\n".join(md[2 : 4 + len(summary)]))
+    print()
+    for claim, ok, measured in checks:
+        print(f"{'PASS' if ok else 'FAIL'}: {claim} ({measured})")
+    print(f"-> {args.out}/compare.png, metrics.md, metrics.csv, steps.csv")
+    return 0
+
+
+def cmd_step_response(args) -> int:
+    import numpy as np
+    import pandas as pd
+
+    from pneumri import _core
+    from pneumri._output import atomic_output_dir
+    from pneumri.errors import InputError
+    from pneumri.plots import plot_step_responses
+    from pneumri.rig import load_rig
+
+    rig = load_rig(args.rig, args.overrides)
+    t, y = _core.step_response(rig._rig, args.component, args.duration_s, args.dt_s)
+    curves = [(f"{args.component} (eq. {'1' if args.component == 'valve' else '5' if args.component == 'line' else '1 + 5'})", np.asarray(t), np.asarray(y))]
+    if args.line_model == "distributed":
+        if args.component != "valve+line":
+            raise InputError(f"--line-model distributed: got --component {args.component}; allowed: valve+line")
+        from pneumri.line.cli import distributed_valve_line_step
+
+        td, yd = distributed_valve_line_step(rig, args.duration_s, args.dt_s)
+        curves.insert(0, ("valve + distributed line", td, yd))
+    with atomic_output_dir(args.out) as out:
+        label, tt, yy = curves[0]
+        pd.DataFrame({"t_s": tt, "response": yy}).to_csv(out / "step.csv", index=False, float_format="%.9g")
+        plot_step_responses(curves, out / "step.png", title=f"{args.component} step response, {rig.name}")
+    print(f"{args.component}: response at {args.duration_s} s = {curves[0][2][-1]:.4f} -> {args.out}/step.csv, step.png")
+    return 0

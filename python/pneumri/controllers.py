@@ -1,0 +1,66 @@
+"""Controller descriptions: the shipped defaults by name, or TOML files."""
+
+from __future__ import annotations
+
+import os
+import tomllib
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+from pneumri.errors import InputError
+from pneumri.rig import _parse_overrides
+
+
+class ControllerConfig:
+    """A validated controller description (``kind`` and its parameters, SI units)."""
+
+    def __init__(self, core: Any, source: str):
+        self._cfg = core
+        self.source = source
+
+    @property
+    def kind(self) -> str:
+        return self._cfg.kind
+
+    @property
+    def params(self) -> dict[str, Any]:
+        return tomllib.loads(self._cfg.to_toml())
+
+    def to_toml(self) -> str:
+        return self._cfg.to_toml()
+
+    def with_overrides(self, overrides: Mapping[str, Any] | Iterable[str]) -> "ControllerConfig":
+        from pneumri import _core
+
+        return ControllerConfig(_core.ControllerConfig(self.to_toml(), _parse_overrides(overrides)), self.source)
+
+    def __repr__(self) -> str:
+        return f"ControllerConfig(kind={self.kind!r}, source={self.source!r})"
+
+
+def builtin_controllers() -> list[str]:
+    from pneumri import _core
+
+    return list(_core.ControllerConfig.builtin_names())
+
+
+def load_controller(name_or_path: str | os.PathLike | ControllerConfig, overrides: Mapping[str, Any] | Iterable[str] | None = None) -> ControllerConfig:
+    """Load a shipped controller (``smc1``, ``smc2``, ``smc3``, ``pid``) or a TOML file.
+
+    Raises
+    ------
+    InputError
+        Unknown name or missing file, unknown parameter, out-of-range value.
+    """
+    from pneumri import _core
+
+    if isinstance(name_or_path, ControllerConfig):
+        return name_or_path.with_overrides(overrides or [])
+    text = _core.ControllerConfig.builtin_toml(str(name_or_path))
+    if text is None:
+        path = Path(name_or_path)
+        if not path.is_file():
+            names = ", ".join(builtin_controllers())
+            raise InputError(f"--controller: got {str(name_or_path)!r}; allowed: {names}, or a path to a controller TOML file")
+        text = path.read_text()
+    return ControllerConfig(_core.ControllerConfig(text, _parse_overrides(overrides)), str(name_or_path))

@@ -1,0 +1,119 @@
+"""Rig descriptions: load a built-in rig by name or a TOML file by path."""
+
+from __future__ import annotations
+
+import os
+import tomllib
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+from pneumri.errors import InputError
+
+
+def _parse_overrides(overrides: Mapping[str, Any] | Iterable[str] | None) -> list[tuple[str, str]]:
+    """`{"piston.mass_kg": 0.8}` or `["piston.mass_kg=0.8"]` -> [(key, TOML value text)]."""
+    if overrides is None:
+        return []
+    out: list[tuple[str, str]] = []
+    if isinstance(overrides, Mapping):
+        for key, value in overrides.items():
+            out.append((str(key), _toml_value(value)))
+        return out
+    for item in overrides:
+        if "=" not in item:
+            raise InputError(f"--set: got {item!r}; allowed: key=value, e.g. piston.mass_kg=0.8")
+        key, value = item.split("=", 1)
+        out.append((key.strip(), value.strip()))
+    return out
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(float(value)) if isinstance(value, float) else str(value)
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return '"' + str(value).replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def _read_text(path: str | os.PathLike, what: str) -> str:
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"{what}: got {str(path)!r}; allowed: a built-in name or an existing file")
+    return p.read_text()
+
+
+class Rig:
+    """A validated, immutable rig description (SI units).
+
+    Use `load_rig` to make one. `rig["piston.mass_kg"]` reads a value;
+    `rig.to_toml()` gives the complete file, `rig.with_overrides({...})` a
+    modified copy.
+    """
+
+    def __init__(self, core: Any, source: str):
+        self._rig = core
+        self.source = source
+        self._table = tomllib.loads(core.to_toml())
+
+    @property
+    def name(self) -> str:
+        return self._rig.name
+
+    def __getitem__(self, key: str) -> Any:
+        node: Any = self._table
+        for part in key.split("."):
+            if not isinstance(node, dict) or part not in node:
+                raise KeyError(key)
+            node = node[part]
+        return node
+
+    def to_dict(self) -> dict[str, Any]:
+        return tomllib.loads(self._rig.to_toml())
+
+    def to_toml(self) -> str:
+        return self._rig.to_toml()
+
+    def with_overrides(self, overrides: Mapping[str, Any] | Iterable[str]) -> "Rig":
+        from pneumri import _core
+
+        return Rig(_core.Rig(self.to_toml(), _parse_overrides(overrides)), self.source)
+
+    def __repr__(self) -> str:
+        return f"Rig(name={self.name!r}, source={self.source!r})"
+
+
+def load_rig(name_or_path: str | os.PathLike | Rig = "desai2011", overrides: Mapping[str, Any] | Iterable[str] | None = None) -> Rig:
+    """Load a rig by built-in name (``"desai2011"``) or TOML path.
+
+    Parameters
+    ----------
+    name_or_path
+        A built-in rig name, a path to a rig TOML file, or a `Rig` (then only
+        the overrides are applied).
+    overrides
+        ``{"piston.mass_kg": 0.8}`` or ``["piston.mass_kg=0.8"]``: values replaced
+        before validation.
+
+    Returns
+    -------
+    Rig
+
+    Raises
+    ------
+    InputError
+        Unknown name or missing file, unknown key, wrong type, out-of-range value.
+    """
+    from pneumri import _core
+
+    if isinstance(name_or_path, Rig):
+        return name_or_path.with_overrides(overrides or [])
+    text = _core.Rig.builtin_toml(str(name_or_path))
+    source = str(name_or_path)
+    if text is None:
+        if str(name_or_path) not in _core.Rig.builtin_names() and not Path(name_or_path).exists():
+            names = ", ".join(_core.Rig.builtin_names())
+            raise InputError(f"--rig: got {source!r}; allowed: a built-in rig ({names}) or a path to a rig TOML file")
+        text = _read_text(name_or_path, "--rig")
+    return Rig(_core.Rig(text, _parse_overrides(overrides)), source)

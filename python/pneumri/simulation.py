@@ -1,0 +1,107 @@
+"""Closed-loop simulation of a rig, a controller and a profile."""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Iterable, Sequence
+
+from pneumri.controllers import ControllerConfig, load_controller
+from pneumri.errors import InputError
+from pneumri.profiles import Profile, load_profile
+from pneumri.rig import Rig, load_rig
+from pneumri.trace import Metrics, Trace
+
+
+def _controller(controller: Any) -> tuple[Any, str]:
+    """(object the core accepts, name for outputs)."""
+    if isinstance(controller, ControllerConfig):
+        return controller._cfg, controller.kind
+    if isinstance(controller, str) or hasattr(controller, "__fspath__"):
+        cfg = load_controller(controller)
+        return cfg._cfg, cfg.kind
+    if hasattr(controller, "update"):
+        return controller, getattr(controller, "name", type(controller).__name__)
+    raise InputError(f"controller: got {controller!r}; allowed: a built-in name, a controller file, or an object with update(t_s, measurement)")
+
+
+def simulate(rig: Rig | str = "desai2011", controller: Any = "smc1", profile: Profile | str = "fig6") -> Trace:
+    """Simulate a controller on a rig over a setpoint profile.
+
+    Parameters
+    ----------
+    rig
+        A `Rig` or a built-in name / rig file path.
+    controller
+        A built-in name (``"smc1"``, ``"smc2"``, ``"smc3"``, ``"pid"``), a
+        controller file, a `ControllerConfig`, or a Python object with
+        ``update(t_s, measurement) -> float`` returning the pressure deviation u
+        [Pa] (P1 = Pn + u, P2 = Pn - u); ``measurement`` has ``setpoint_m``,
+        ``position_m`` and ``external_force_n``. An optional ``reset()`` is
+        called before the run.
+    profile
+        A `Profile`, ``"fig6"`` or a profile file.
+
+    Returns
+    -------
+    Trace
+
+    Raises
+    ------
+    InputError
+        Any invalid input, before the run starts.
+
+    Examples
+    --------
+    >>> trace = simulate("desai2011", "smc1", "fig6")
+    >>> trace.metrics().max_final_error_m < 1e-3
+    True
+    """
+    from pneumri import _core
+
+    rig = rig if isinstance(rig, Rig) else load_rig(rig)
+    profile = profile if isinstance(profile, Profile) else load_profile(profile)
+    core_controller, name = _controller(controller)
+    t0 = time.perf_counter()
+    result = _core.simulate(rig._rig, core_controller, profile._profile)
+    wall = time.perf_counter() - t0
+    metrics = Metrics.from_core(result["metrics"])
+    return Trace(result["signals"], metrics, controller=name, rig=rig.name, profile=profile, simulated_time_s=result["simulated_s"], wall_time_s=wall)
+
+
+def simulate_batch(rigs: Sequence[Rig], controllers: ControllerConfig | str | Sequence[ControllerConfig | str], profile: Profile | str = "fig6", *, record: bool = False) -> list[Metrics] | list[Trace]:
+    """Simulate many rig/controller pairs in parallel on all cores.
+
+    Parameters
+    ----------
+    rigs
+        The rigs, e.g. Monte Carlo variations made with `Rig.with_overrides`.
+    controllers
+        One controller for all rigs, or one per rig (built-in names, files or
+        `ControllerConfig`; Python-object controllers are not batched).
+    profile
+        The profile, shared by all runs.
+    record
+        Return full `Trace` objects instead of `Metrics` (memory grows with
+        the number of runs).
+
+    Returns
+    -------
+    list of Metrics, or list of Trace when ``record``.
+    """
+    from pneumri import _core
+
+    profile = profile if isinstance(profile, Profile) else load_profile(profile)
+    if isinstance(controllers, (str, ControllerConfig)):
+        controllers = [controllers] * len(rigs)
+    cfgs = [c if isinstance(c, ControllerConfig) else load_controller(c) for c in controllers]
+    if len(cfgs) != len(rigs):
+        raise InputError(f"controllers: got {len(cfgs)} for {len(rigs)} rigs; allowed: one, or one per rig")
+    t0 = time.perf_counter()
+    results = _core.simulate_batch([r._rig for r in rigs], [c._cfg for c in cfgs], profile._profile, record)
+    wall = time.perf_counter() - t0
+    if not record:
+        return [Metrics.from_core(r["metrics"]) for r in results]
+    return [
+        Trace(r["signals"], Metrics.from_core(r["metrics"]), controller=c.kind, rig=rig.name, profile=profile, simulated_time_s=r["simulated_s"], wall_time_s=wall / max(1, len(results)))
+        for r, c, rig in zip(results, cfgs, rigs)
+    ]
