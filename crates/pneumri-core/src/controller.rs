@@ -9,12 +9,32 @@
 //! u0 = (Pn·A_r + F_L)/(A1 + A2), F_L the measured external force when force
 //! feed-forward is on. The valves are then commanded P1 = Pn + u, P2 = Pn − u.
 //!
-//! Velocity estimate (part of each controller): the backward difference of
-//! successive encoder positions, (x_k − x_{k−1})/T, through a first-order
-//! low-pass filter v̂_k = v̂_{k−1} + α (Δx/T − v̂_{k−1}), α = 1 − e^(−2π f_c T).
-//! One encoder count per period is 12.7 µm / 2 ms = 6.35 mm/s at 500 Hz, so
-//! the filter is what makes v̂ usable at the slow speeds of a settling step.
-
+//! Velocity estimate (part of each controller, not of the law). Two kinds:
+//!
+//! - filtered difference (`velocity_observer_hz = 0`): the backward difference
+//!   of successive encoder positions, (x_k − x_{k−1})/T, through a first-order
+//!   low-pass v̂_k = v̂_{k−1} + α (Δx/T − v̂_{k−1}), α = 1 − e^(−2π f_c T). One
+//!   encoder count per period is 12.7 µm / 2 ms = 6.35 mm/s at 500 Hz, so the
+//!   filter (and its lag) is what makes v̂ usable at settling speeds.
+//! - model-based observer (`velocity_observer_hz > 0`, [`ModelObserver`]): the
+//!   controller knows the rig, so it replays its own commands through the valve
+//!   and line model, eqs. (1) and (5) with the line delay, to get the force the
+//!   chambers put on the piston, and runs a Luenberger observer of position,
+//!   velocity and the remaining force (friction, model error) on the encoder
+//!   samples. While the encoder has not moved for `REST_DETECT_S` the piston is
+//!   taken as held by friction: v̂ = 0 and the remaining force balances the
+//!   modelled one (a zero-velocity update), so a stuck piston sees a constant
+//!   command and stays in the stiction dead band |e| < ε·F_s/(β0·(A1 + A2)).
+//!   With `velocity_horizon_s` = H > 0 the estimate given to the law is the
+//!   velocity predicted H ahead from the commands already in the line (a
+//!   Smith-predictor-like use of the model): with H about the line delay the
+//!   law's a·v̂ term brakes on the motion its pressure will meet, rather than
+//!   on motion a delay old, which is what lets the slider stop inside the dead
+//!   band instead of hunting around it in a stick–slip limit cycle.
+//!   The model is the rig the controller is built for; where the real plant
+//!   differs (mass, delay) the remaining-force state absorbs the error at the
+//!   observer's bandwidth.
+//!
 use serde::{Deserialize, Serialize};
 
 use crate::error::{check_positive, check_range, Error, Result};

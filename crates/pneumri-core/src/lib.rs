@@ -10,6 +10,8 @@ pub mod controller;
 pub mod daq;
 pub mod error;
 pub mod friction;
+pub mod hysteresis;
+pub mod line_distributed;
 pub mod metrics;
 pub mod plant;
 pub mod pressure;

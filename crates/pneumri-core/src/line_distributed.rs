@@ -785,3 +785,47 @@ mod tests {
         assert!((gained - inflow).abs() < 1e-12 * m0, "gained {gained} vs inflow {inflow}");
     }
 }
+
+/// Step response of a line closed by a fixed end volume: the inlet steps from
+/// `mean_pressure_abs_pa` by `step_pa` at t = 0 (through the valve lag first,
+/// when `valve` is given). Returns (t, end-pressure change / step) sampled
+/// every `sample_dt_s`, integrated at `dt_s`.
+pub fn step_response(
+    p: &LineParams,
+    mean_pressure_abs_pa: f64,
+    end_volume_m3: f64,
+    step_pa: f64,
+    valve: Option<crate::pressure::LeadLag>,
+    duration_s: f64,
+    dt_s: f64,
+    sample_dt_s: f64,
+) -> Result<(Vec<f64>, Vec<f64>)> {
+    check_positive("--mean-pressure-kpa-abs", mean_pressure_abs_pa)?;
+    check_positive("--end-volume-cm3", end_volume_m3)?;
+    check_positive("--duration-s", duration_s)?;
+    if !(step_pa.is_finite() && step_pa != 0.0) {
+        return Err(Error::input("--step-kpa", step_pa / 1e3, "a finite, non-zero pressure step"));
+    }
+    check_time_step(p, dt_s, mean_pressure_abs_pa + step_pa.abs())?;
+    let mut line = DistributedLine::new(p, mean_pressure_abs_pa, end_volume_m3)?;
+    let every = ((sample_dt_s / dt_s).round() as usize).max(1);
+    let n = (duration_s / dt_s).round() as usize;
+    let (mut ts, mut ys) = (vec![0.0], vec![0.0]);
+    let target = mean_pressure_abs_pa + step_pa;
+    let mut w = mean_pressure_abs_pa;
+    for k in 1..=n {
+        let inlet = match valve {
+            Some(v) => v.output(target, w),
+            None => target,
+        };
+        line.step(dt_s, inlet, end_volume_m3, 0.0);
+        if let Some(v) = valve {
+            crate::pressure::advance_lead_lag(&v, target, &mut w, dt_s);
+        }
+        if k % every == 0 {
+            ts.push(k as f64 * dt_s);
+            ys.push((line.chamber_pressure_abs_pa() - mean_pressure_abs_pa) / step_pa);
+        }
+    }
+    Ok((ts, ys))
+}

@@ -10,16 +10,28 @@
 //! the atmosphere cancelling on the rod side (eq. (6) with P_a·A_r absorbed).
 //! With P1 = Pn + u and P2 = Pn − u this is eq. (7): M ẍ = (A1 + A2) u + Pn A_r + F_L + F_f.
 //!
+//! Two line models (`line.model`):
+//! - `foptd`: eq. (5) per line, the chamber pressure a delayed lead-lag of the
+//!   valve output, independent of the piston (the paper's model);
+//! - `distributed`: the valve (eq. 1) feeds a finite-volume line
+//!   (`line_distributed`) that ends in the chamber, whose volume follows the
+//!   piston (dead volume + A1·x, dead volume + A2·(stroke − x)): the chamber
+//!   pressure is physics, compressibility and line resistance included.
+//!
 //! Within one substep of length h (see `step`): the piston force uses the
 //! chamber pressures at the start of the substep; then the pressure states
-//! advance exactly over the substep (split at delayed command changes); then
-//! the piston integrates (semi-implicit, with the Karnopp stick test).
+//! advance over the substep (foptd: exactly, split at delayed command changes;
+//! distributed: the valve exactly, then one line step with the chamber volume
+//! and its rate at the substep's start); then the piston integrates
+//! (semi-implicit, with the Karnopp stick test).
 
 use crate::daq::CommandPath;
 use crate::friction::FrictionLaw;
 use crate::pressure::{Cascade, CascadeState, HeldDelay, LeadLag};
 use crate::rig::{interp_clamped, LineModel, Rig};
-use crate::error::{Error, Result};
+use crate::error::Result;
+use crate::line_distributed::{DistributedLine, LineParams};
+use crate::pressure::advance_lead_lag;
 
 /// Everything constant about the plant, derived once from a validated `Rig`.
 #[derive(Debug, Clone)]
@@ -58,6 +70,16 @@ pub struct Plant {
     pub command_path: CommandPath,
     /// initial position [m]
     pub initial_position_m: f64,
+    /// the line model
+    pub line_model: LineModel,
+    /// distributed model: parameters of each line
+    pub line_params: LineParams,
+    /// atmospheric pressure, to convert gauge ↔ absolute [Pa]
+    pub atmospheric_pa: f64,
+    /// cap-side dead volume [m³]
+    pub cap_dead_volume_m3: f64,
+    /// rod-side dead volume [m³]
+    pub rod_dead_volume_m3: f64,
 }
 
 /// State of the piston [SI].
@@ -71,15 +93,32 @@ pub struct PistonState {
     pub friction_n: f64,
 }
 
-/// State of one valve–line–chamber channel (foptd model).
+/// State of one valve–line–chamber channel.
 #[derive(Debug, Clone)]
 pub struct Channel {
-    /// the valve command as the delayed input of the cascade, gauge [Pa]
-    pub delay: HeldDelay,
-    /// valve and line lag states [Pa]
-    pub lags: CascadeState,
-    /// the latest command given (before the delay), gauge [Pa]
+    /// the latest command given (before any delay), gauge [Pa]
     pub command_pa: f64,
+    /// the pressure dynamics, by line model
+    pub dynamics: ChannelDynamics,
+}
+
+/// Pressure-dynamics state of a channel.
+#[derive(Debug, Clone)]
+pub enum ChannelDynamics {
+    /// eq. (1) and eq. (5)
+    Foptd {
+        /// the valve command as the delayed input of the cascade, gauge [Pa]
+        delay: HeldDelay,
+        /// valve and line lag states [Pa]
+        lags: CascadeState,
+    },
+    /// eq. (1) and a finite-volume line ending in the chamber
+    Distributed {
+        /// valve lag state, gauge [Pa]
+        w_valve: f64,
+        /// the line and its chamber (absolute pressures inside)
+        line: Box<DistributedLine>,
+    },
 }
 
 /// Everything that changes while the plant runs.
@@ -100,13 +139,6 @@ impl Plant {
     /// Compiles a validated rig into plant constants.
     pub fn new(rig: &Rig) -> Result<Plant> {
         rig.validate()?;
-        if rig.line.model != LineModel::Foptd {
-            return Err(Error::input(
-                "line.model",
-                "\"distributed\"",
-                "\"foptd\" (the distributed model is selected through `Plant::new` of a distributed build)",
-            ));
-        }
         let substeps = rig.substeps_per_tick();
         Ok(Plant {
             mass_kg: rig.piston.mass_kg,
@@ -129,7 +161,21 @@ impl Plant {
             count_m: rig.encoder.count_m,
             command_path: CommandPath::from_rig(rig),
             initial_position_m: rig.piston.initial_position_m,
+            line_model: rig.line.model,
+            line_params: rig.distributed_line_params(),
+            atmospheric_pa: rig.supply.atmospheric_pa,
+            cap_dead_volume_m3: rig.cylinder.cap_dead_volume_m3,
+            rod_dead_volume_m3: rig.cylinder.rod_dead_volume_m3,
         })
+    }
+
+    /// Chamber volumes (V1, V2) and their rates at position x, velocity v [m³, m³/s].
+    #[inline]
+    pub fn chamber_volumes(&self, x: f64, v: f64) -> ([f64; 2], [f64; 2]) {
+        (
+            [self.cap_dead_volume_m3 + self.cap_area_m2 * x, self.rod_dead_volume_m3 + self.rod_side_area_m2 * (self.stroke_m - x)],
+            [self.cap_area_m2 * v, -self.rod_side_area_m2 * v],
+        )
     }
 
     /// The state at t = 0: at rest at the initial position, both chambers and
@@ -137,16 +183,28 @@ impl Plant {
     pub fn initial_state(&self) -> PlantState {
         // Pending delayed changes: one per control tick within the delay, plus margin.
         let capacity = (self.delay_s / self.period_s).ceil() as usize + 4;
-        let channel = Channel {
-            delay: HeldDelay::new(capacity, self.nominal_pa),
-            lags: Cascade::steady(self.nominal_pa),
+        let (volumes, _) = self.chamber_volumes(self.initial_position_m, 0.0);
+        let channel = |i: usize| Channel {
             command_pa: self.nominal_pa,
+            dynamics: match self.line_model {
+                LineModel::Foptd => ChannelDynamics::Foptd {
+                    delay: HeldDelay::new(capacity, self.nominal_pa),
+                    lags: Cascade::steady(self.nominal_pa),
+                },
+                LineModel::Distributed => ChannelDynamics::Distributed {
+                    w_valve: self.nominal_pa,
+                    line: Box::new(
+                        DistributedLine::new(&self.line_params, self.nominal_pa + self.atmospheric_pa, volumes[i])
+                            .expect("line parameters were validated with the rig"),
+                    ),
+                },
+            },
         };
         PlantState {
             substep: 0,
             t_s: 0.0,
             piston: PistonState { x_m: self.initial_position_m, v_m_s: 0.0, friction_n: 0.0 },
-            channels: [channel.clone(), channel],
+            channels: [channel(0), channel(1)],
             external_force_n: 0.0,
         }
     }
@@ -157,24 +215,28 @@ impl Plant {
         interp_clamped(&self.friction_position_m, &self.friction_scale, x)
     }
 
+    /// Chamber pressure of one channel, gauge [Pa].
+    #[inline]
+    pub fn chamber_pressure(&self, ch: &Channel) -> f64 {
+        match &ch.dynamics {
+            ChannelDynamics::Foptd { delay, lags } => self.cascade.output(delay.current, lags),
+            ChannelDynamics::Distributed { line, .. } => line.chamber_pressure_abs_pa() - self.atmospheric_pa,
+        }
+    }
+
     /// Chamber pressures (P1, P2), gauge [Pa].
     #[inline]
     pub fn chamber_pressures(&self, s: &PlantState) -> (f64, f64) {
-        let c = &s.channels;
-        (
-            self.cascade.output(c[0].delay.current, &c[0].lags),
-            self.cascade.output(c[1].delay.current, &c[1].lags),
-        )
+        (self.chamber_pressure(&s.channels[0]), self.chamber_pressure(&s.channels[1]))
     }
 
-    /// Valve outlet pressures (before the lines), gauge [Pa].
+    /// Valve outlet pressure of one channel (foptd: the delayed equivalent), gauge [Pa].
     #[inline]
-    pub fn valve_pressures(&self, s: &PlantState) -> (f64, f64) {
-        let c = &s.channels;
-        (
-            self.cascade.valve_output(c[0].delay.current, &c[0].lags),
-            self.cascade.valve_output(c[1].delay.current, &c[1].lags),
-        )
+    pub fn valve_pressure(&self, ch: &Channel) -> f64 {
+        match &ch.dynamics {
+            ChannelDynamics::Foptd { delay, lags } => self.cascade.valve_output(delay.current, lags),
+            ChannelDynamics::Distributed { w_valve, .. } => self.cascade.valve.output(ch.command_pa, *w_valve),
+        }
     }
 
     /// Applies new valve commands (gauge pressures as the valves see them) at
@@ -184,7 +246,9 @@ impl Plant {
         for (ch, p) in s.channels.iter_mut().zip([p1_pa, p2_pa]) {
             if p != ch.command_pa {
                 ch.command_pa = p;
-                ch.delay.push(t_eff, p);
+                if let ChannelDynamics::Foptd { delay, .. } = &mut ch.dynamics {
+                    delay.push(t_eff, p);
+                }
             }
         }
     }
@@ -205,16 +269,26 @@ impl Plant {
         // Tolerance so that a change due exactly at t1 is not left for a
         // zero-length interval in the next substep.
         let tol = 1e-9 * h;
-        for ch in s.channels.iter_mut() {
-            let mut t = t0;
-            while let Some((te, value)) = ch.delay.next_before(t1 + tol) {
-                let te = te.max(t);
-                self.cascade.advance(ch.delay.current, &mut ch.lags, te - t);
-                t = te;
-                ch.delay.current = value;
-                ch.delay.pop();
+        let (volumes, rates) = self.chamber_volumes(s.piston.x_m, s.piston.v_m_s);
+        for (i, ch) in s.channels.iter_mut().enumerate() {
+            match &mut ch.dynamics {
+                ChannelDynamics::Foptd { delay, lags } => {
+                    let mut t = t0;
+                    while let Some((te, value)) = delay.next_before(t1 + tol) {
+                        let te = te.max(t);
+                        self.cascade.advance(delay.current, lags, te - t);
+                        t = te;
+                        delay.current = value;
+                        delay.pop();
+                    }
+                    self.cascade.advance(delay.current, lags, t1 - t);
+                }
+                ChannelDynamics::Distributed { w_valve, line } => {
+                    let inlet = self.cascade.valve.output(ch.command_pa, *w_valve) + self.atmospheric_pa;
+                    line.step(h, inlet, volumes[i], rates[i]);
+                    advance_lead_lag(&self.cascade.valve, ch.command_pa, w_valve, h);
+                }
             }
-            self.cascade.advance(ch.delay.current, &mut ch.lags, t1 - t);
         }
         piston_step(self, &mut s.piston, force, h);
         s.substep += 1;

@@ -222,6 +222,13 @@ pub struct Air {
     pub viscosity_pa_s: f64,
     /// temperature [K]
     pub temperature_k: f64,
+    /// Prandtl number, for the distributed line's wall heat transfer [-]
+    #[serde(default = "default_prandtl")]
+    pub prandtl_number: f64,
+}
+
+fn default_prandtl() -> f64 {
+    0.71
 }
 
 impl Rig {
@@ -374,6 +381,12 @@ impl Rig {
         check_range("air.gamma", a.gamma, 1.0, 2.0)?;
         check_positive("air.viscosity_pa_s", a.viscosity_pa_s)?;
         check_positive("air.temperature_k", a.temperature_k)?;
+        check_range("air.prandtl_number", a.prandtl_number, 0.1, 10.0)?;
+        if self.line.model == LineModel::Distributed {
+            let params = self.distributed_line_params();
+            params.validate()?;
+            crate::line_distributed::check_time_step(&params, 1.0 / sub, self.valve.max_pressure_pa + self.supply.atmospheric_pa)?;
+        }
         Ok(())
     }
 
@@ -404,6 +417,22 @@ impl Rig {
     /// Plant substeps per control period.
     pub fn substeps_per_tick(&self) -> usize {
         (self.simulation.substep_hz / self.control.rate_hz).round() as usize
+    }
+
+    /// Parameters of one distributed line (`line.model = "distributed"`).
+    pub fn distributed_line_params(&self) -> crate::line_distributed::LineParams {
+        crate::line_distributed::LineParams {
+            length_m: self.line.length_m,
+            inner_diameter_m: self.line.inner_diameter_m,
+            cells: self.line.cells,
+            gas_constant_j_kg_k: self.air.gas_constant_j_kg_k,
+            temperature_k: self.air.temperature_k,
+            viscosity_pa_s: self.air.viscosity_pa_s,
+            polytropic_index: self.line.polytropic_index,
+            friction: true,
+            heat_capacity_ratio: self.air.gamma,
+            prandtl_number: self.air.prandtl_number,
+        }
     }
 
     /// Friction scale factor at position `x` (piecewise linear, held beyond the ends).

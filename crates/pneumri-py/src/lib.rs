@@ -5,12 +5,18 @@ use pyo3::prelude::*;
 
 mod errors;
 mod sim;
+mod force;
+mod line;
+mod rt;
 // -- modules --
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     sim::register(m)?;
+    force::register(m)?;
+    line::register(m)?;
+    rt::register(m)?;
     // -- register --
     Ok(())
 }

@@ -60,8 +60,15 @@ def _tail_fit(t: np.ndarray, y: np.ndarray, t_ref: float, p_lo: float, p_hi: flo
     return cost, float(np.exp(res.x)), b
 
 
-def fit_foptd(t_s, response) -> FoptdFit:
+def fit_foptd(t_s, response, delay_threshold: float | None = None) -> FoptdFit:
     """Fits the model to a normalised step response sampled at `t_s`.
+
+    With ``delay_threshold`` (e.g. 0.01) the delay is instead the arrival of
+    the front: the first time the response reaches that fraction of the step
+    (linear interpolation), as the paper takes τ = L/c; pole and gain are then
+    fitted by least squares on the samples after it. On a dispersive line the
+    least-squares delay sits later than the front (the model has no way to
+    show the smeared front), so the two answers differ by design.
 
     With point samples the jump only tells in which sampling interval
     (t_{j−1}, t_j] the delay lies, and within that interval τ and g trade off
@@ -84,6 +91,9 @@ def fit_foptd(t_s, response) -> FoptdFit:
         raise InputError("t_s/response: got a non-finite value; allowed: finite numbers")
     if np.any(np.diff(t) <= 0):
         raise InputError("t_s: got times that do not increase; allowed: strictly increasing times")
+
+    if delay_threshold is not None:
+        return _fit_with_front_delay(t, y, float(delay_threshold))
 
     span = float(t[-1] - t[0])
     p_lo, p_hi = 1e-3 / span, 1e3 / float(np.min(np.diff(t)))
@@ -135,3 +145,38 @@ def fit_foptd(t_s, response) -> FoptdFit:
         hf_gain_std=float(np.sqrt(abs(g_var))),
         rms_residual=float(np.sqrt(np.mean(r_all * r_all))),
     )
+
+
+def _fit_with_front_delay(t: np.ndarray, y: np.ndarray, level: float) -> FoptdFit:
+    if not (np.isfinite(level) and 0.0 < level < 0.5):
+        raise InputError(f"delay_threshold: got {level}; allowed: a fraction of the step in (0, 0.5)")
+    above = np.nonzero(y >= level)[0]
+    if above.size == 0 or above[0] == 0:
+        raise InputError(f"response: never crosses {level} of the step after t = {t[0]} s; allowed: a normalised step response starting at 0")
+    i = int(above[0])
+    tau = float(t[i - 1] + (level - y[i - 1]) * (t[i] - t[i - 1]) / (y[i] - y[i - 1]))
+    tau_std = float(t[i] - t[i - 1]) / np.sqrt(12.0)
+    tt = t[i:] - tau
+    yt = y[i:]
+
+    def residual(x):
+        return 1.0 - (1.0 - x[1]) * np.exp(-x[0] * tt) - yt
+
+    def jacobian(x):
+        e = np.exp(-x[0] * tt)
+        return np.column_stack([(1.0 - x[1]) * tt * e, e])
+
+    span = float(t[-1] - t[0])
+    sol = optimize.least_squares(residual, np.array([10.0 / span, 0.0]), jac=jacobian,
+                                 bounds=([1e-3 / span, -10.0], [1e3 / float(np.min(np.diff(t))), 10.0]))
+    p, g = (float(v) for v in sol.x)
+    r_all = np.concatenate([y[:i], residual(sol.x)])
+    s2 = float(r_all @ r_all) / max(t.size - 3, 1)
+    jac = jacobian(sol.x)
+    try:
+        cov = s2 * np.linalg.inv(jac.T @ jac)
+    except np.linalg.LinAlgError:
+        cov = np.full((2, 2), np.inf)
+    return FoptdFit(delay_s=tau, pole_rad_s=p, hf_gain=g, delay_std_s=tau_std,
+                    pole_std_rad_s=float(np.sqrt(abs(cov[0, 0]))), hf_gain_std=float(np.sqrt(abs(cov[1, 1]))),
+                    rms_residual=float(np.sqrt(np.mean(r_all * r_all))))

@@ -1,0 +1,159 @@
+"""Benchmark: the project's simulator against a plain-Python loop of the same
+closed loop (what a user would write without pneumri), and the batch entry
+point on all cores.
+
+    .venv/bin/python bench/bench_sim.py [--runs 1000]
+
+The plain-Python loop is the fig6 protocol with SMC I on the paper's rig at the
+same 10 kHz substep: valve and line lags (exact exponential updates), the 26.5 ms
+delay as a ring buffer of commands, eq. (9) friction with a Karnopp stick test,
+encoder and DAQ quantization. It is a faithful user's script, not a strawman,
+and its metrics are printed next to the project's as a sanity check.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import platform
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+import pneumri
+
+
+def plain_python_fig6(rig, ctl) -> np.ndarray:
+    """The closed loop in plain Python floats; returns the encoder position per tick."""
+    M = rig["piston.mass_kg"]
+    A1, A2 = rig["cylinder.cap_area_m2"], rig["cylinder.rod_side_area_m2"]
+    stroke = rig["cylinder.stroke_m"]
+    pn = rig["supply.nominal_pa"]
+    pv, gv = rig["valve.pole_rad_s"], rig["valve.hf_gain"]
+    pl, gl, tau = rig["line.pole_rad_s"], rig["line.hf_gain"], rig["line.delay_s"]
+    fc, fb, fs, vs = rig["friction.coulomb_n"], rig["friction.viscous_n_s_per_m"], rig["friction.stribeck_n"], rig["friction.stribeck_velocity_m_s"]
+    fpos, fscale = rig["friction.position_m"], rig["friction.scale"]
+    vstick = rig["friction.stick_velocity_m_s"]
+    count = rig["encoder.count_m"]
+    T = 1.0 / rig["control.rate_hz"]
+    h = 1.0 / rig["simulation.substep_hz"]
+    n_sub = int(round(T / h))
+    a, eps, beta = ctl["surface_time_constant_s"], ctl["boundary_layer_m"], ctl["amplitude_pa"]
+    alpha = 1.0 - math.exp(-2 * math.pi * ctl["velocity_filter_hz"] * T)
+    u0 = pn * (A1 - A2) / (A1 + A2)
+    lsb = 20.0 / 2**14
+    ev, el = math.exp(-pv * h), math.exp(-pl * h)
+    delay_n = int(round(tau / h))
+    steps = [(2, .0254), (12, .0508), (22, .0762), (32, .1016), (42, .0508), (52, .0518), (57, 0.0)]
+
+    def scale(x):
+        if x <= fpos[0]:
+            return fscale[0]
+        for i in range(1, len(fpos)):
+            if x < fpos[i]:
+                return fscale[i - 1] + (fscale[i] - fscale[i - 1]) * (x - fpos[i - 1]) / (fpos[i] - fpos[i - 1])
+        return fscale[-1]
+
+    def realise(p):
+        v = min(max(p / 600e3 * 10.0, 0.0), 10.0)
+        code = round((v + 10.0) / lsb)
+        return (code * lsb - 10.0) / 10.0 * 600e3
+
+    ring = [[pn] * delay_n, [pn] * delay_n]
+    head = 0
+    wv, wl = [pn, pn], [pn, pn]
+    x, v = 0.0, 0.0
+    last, vhat, started = 0.0, 0.0, False
+    out = []
+    ticks = int(67.0 / T) + 1
+    for k in range(ticks):
+        t = k * T
+        xd = 0.0
+        for ts, xs in steps:
+            if ts <= t:
+                xd = xs
+        xm = math.floor(x / count) * count
+        if started:
+            vhat += alpha * ((xm - last) / T - vhat)
+        started = True
+        last = xm
+        s = (xm - xd) + a * vhat
+        u = -beta * min(max(s / eps, -1.0), 1.0) - u0
+        cmd = (realise(pn + u), realise(pn - u))
+        out.append(xm)
+        for _ in range(n_sub):
+            p = [0.0, 0.0]
+            for c in range(2):
+                uin = ring[c][head]
+                ring[c][head] = cmd[c]
+                pvout = gv * uin + (1 - gv) * wv[c]
+                p[c] = gl * pvout + (1 - gl) * wl[c]
+                wl[c] = pvout + (wl[c] - pvout) * el
+                wv[c] = uin + (wv[c] - uin) * ev
+            head = (head + 1) % delay_n
+            force = p[0] * A1 - p[1] * A2
+            sc = scale(x)
+            if abs(v) < vstick and abs(force) <= sc * (fc + fs):
+                v = 0.0
+                continue
+            direction = math.copysign(1.0, v) if abs(v) >= vstick else math.copysign(1.0, force)
+            sp = abs(v)
+            fr = -direction * sc * (fc + fs * math.exp(-(sp / vs) ** 2) + fb * sp)
+            vn = v + (force + fr) / M * h
+            if v != 0.0 and vn * v < 0.0:
+                vn = 0.0
+            x += 0.5 * (v + vn) * h
+            v = vn
+            if x <= 0.0:
+                x, v = 0.0, max(v, 0.0)
+            elif x >= stroke:
+                x, v = stroke, min(v, 0.0)
+    return np.array(out)
+
+
+def batch_rate(runs: int, threads: int) -> float:
+    """Runs per second of simulate_batch with RAYON_NUM_THREADS=threads (fresh process)."""
+    code = f"""
+import time, numpy as np, pneumri
+rng = np.random.default_rng(1)
+base = pneumri.load_rig('desai2011')
+rigs = [base.with_overrides({{'piston.mass_kg': 0.675 * f1, 'line.delay_s': 0.0265 * f2,
+        'friction.coulomb_n': 1.1 * f3, 'friction.stribeck_n': 0.5 * f3}})
+        for f1, f2, f3 in rng.uniform(0.6, 1.4, size=({runs}, 3))]
+t0 = time.perf_counter(); pneumri.simulate_batch(rigs, 'smc1', 'fig6'); print(time.perf_counter() - t0)
+"""
+    env = dict(os.environ, RAYON_NUM_THREADS=str(threads))
+    wall = float(subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout.strip())
+    return runs / wall
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--runs", type=int, default=1000, help="Monte Carlo parameter sets for the batch timing")
+    args = ap.parse_args()
+    print(f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} cores, Python {platform.python_version()}")
+    rig = pneumri.load_rig("desai2011")
+    ctl = pneumri.load_controller("smc1").params
+    t0 = time.perf_counter()
+    x_py = plain_python_fig6(rig, ctl)
+    t_py = time.perf_counter() - t0
+    best = math.inf
+    for _ in range(5):
+        t0 = time.perf_counter()
+        trace = pneumri.simulate(rig, "smc1", "fig6")
+        best = min(best, time.perf_counter() - t0)
+    same = np.max(np.abs(trace["position"] - x_py))
+    print(f"fig6 + SMC I, 67 s simulated at 10 kHz substeps")
+    print(f"  plain Python loop : {t_py:8.3f} s  ({67.0 / t_py:8.1f}x real time)")
+    print(f"  pneumri.simulate  : {best:8.4f} s  ({67.0 / best:8.0f}x real time)")
+    print(f"  speed-up          : {t_py / best:8.0f}x   (max |position difference| {same * 1e3:.3f} mm)")
+    r1 = batch_rate(args.runs, 1)
+    r2 = batch_rate(args.runs, os.cpu_count() or 1)
+    print(f"simulate_batch, {args.runs} Monte Carlo fig6 runs: {r1:.1f} runs/s on 1 thread, {r2:.1f} runs/s on {os.cpu_count()} -> scaling {r2 / r1:.2f}x")
+
+
+if __name__ == "__main__":
+    main()

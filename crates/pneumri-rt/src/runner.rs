@@ -1,0 +1,442 @@
+//! The periodic loop: read → supervise → update → write, at the rig's control
+//! rate, on absolute deadlines of the monotonic clock.
+//!
+//! Per tick k (deadline d_k = t0 + k·T):
+//! ```text
+//! sleep until d_k (clock_nanosleep TIMER_ABSTIME); t = now − t0; period = now − previous wake
+//! read        hardware → counts, force volts      (Status: ok / no data / error)
+//! supervise   reading checks (comm, overruns, finite, range, jump, soft limits)
+//! update      controller(t, x_d(t), x, F)          only while no fault is latched
+//! supervise   output checks (finite, velocity, frozen encoder)
+//! write       P1 = Pn + u, P2 = Pn − u through the card's command path, or the safe state
+//! log         push one TickRecord to the SPSC queue (never blocks; a full queue drops and counts)
+//! ```
+//! A tick whose work ends after the next deadline is an overrun; when the loop
+//! is more than a whole period late, it skips to the next future deadline and
+//! counts the skipped ticks. No allocation, lock or I/O happens inside the
+//! loop: the logger thread does the writing.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use pneumri_core::controller::{ControllerConfig, Measurement};
+use pneumri_core::daq::CommandPath;
+use pneumri_core::metrics::{run_metrics, RunMetrics};
+use pneumri_core::{Profile, Rig};
+
+use crate::clock::{self, now_ns, sleep_until_ns, RtSetup};
+use crate::config::{Backend, RtSettings};
+use crate::hardware::{Commands, Hardware, Managed, Readings, Status};
+use crate::log::{self, EndRecord, LogItem, McapLog, TickRecord};
+use crate::supervisor::{FaultCause, FaultRecord, Supervisor, SupervisorState, TickInput};
+use crate::RtError;
+
+static SIGNALLED: AtomicBool = AtomicBool::new(false);
+static DEPTH: AtomicUsize = AtomicUsize::new(0);
+static OLD_ACTIONS: Mutex<Option<(libc::sigaction, libc::sigaction)>> = Mutex::new(None);
+
+extern "C" fn on_stop_signal(_sig: libc::c_int) {
+    SIGNALLED.store(true, Ordering::SeqCst);
+}
+
+/// SIGINT/SIGTERM → operator stop, while the guard lives (previous handlers restored on drop).
+pub struct StopSignals;
+
+impl StopSignals {
+    pub fn install() -> StopSignals {
+        if DEPTH.fetch_add(1, Ordering::SeqCst) == 0 {
+            SIGNALLED.store(false, Ordering::SeqCst);
+            // SAFETY: a handler that only stores an atomic is async-signal-safe;
+            // the structs are zero-initialised plain data.
+            unsafe {
+                let mut act: libc::sigaction = std::mem::zeroed();
+                act.sa_sigaction = on_stop_signal as extern "C" fn(libc::c_int) as usize;
+                libc::sigemptyset(&mut act.sa_mask);
+                let mut old_int: libc::sigaction = std::mem::zeroed();
+                let mut old_term: libc::sigaction = std::mem::zeroed();
+                libc::sigaction(libc::SIGINT, &act, &mut old_int);
+                libc::sigaction(libc::SIGTERM, &act, &mut old_term);
+                *OLD_ACTIONS.lock().unwrap() = Some((old_int, old_term));
+            }
+        }
+        StopSignals
+    }
+
+    /// A stop signal arrived since the outermost guard was installed.
+    pub fn requested() -> bool {
+        SIGNALLED.load(Ordering::Relaxed)
+    }
+}
+
+impl Drop for StopSignals {
+    fn drop(&mut self) {
+        if DEPTH.fetch_sub(1, Ordering::SeqCst) == 1 {
+            if let Some((old_int, old_term)) = OLD_ACTIONS.lock().unwrap().take() {
+                // SAFETY: restoring the actions saved by `install`.
+                unsafe {
+                    libc::sigaction(libc::SIGINT, &old_int, std::ptr::null_mut());
+                    libc::sigaction(libc::SIGTERM, &old_term, std::ptr::null_mut());
+                }
+            }
+        }
+    }
+}
+
+/// What to run.
+pub struct RunOptions {
+    pub rig: Rig,
+    pub controller: ControllerConfig,
+    /// shown in the log
+    pub controller_name: String,
+    pub profile: Profile,
+    /// cut the profile short [s]
+    pub duration_s: Option<f64>,
+    /// override of `[hardware] backend`
+    pub backend: Option<Backend>,
+    /// override of `[hardware.virtual] address`
+    pub address: Option<String>,
+    /// MCAP log path
+    pub log_path: Option<PathBuf>,
+    /// live status line on stderr
+    pub status: bool,
+    /// set to stop the run (operator stop)
+    pub stop: Arc<AtomicBool>,
+    /// a backend instance to use instead of building one from the rig (tests)
+    pub hardware: Option<Box<dyn Hardware>>,
+}
+
+impl RunOptions {
+    pub fn new(rig: Rig, controller: ControllerConfig, profile: Profile) -> Self {
+        RunOptions {
+            rig,
+            controller_name: controller.kind().to_string(),
+            controller,
+            profile,
+            duration_s: None,
+            backend: None,
+            address: None,
+            log_path: None,
+            status: false,
+            stop: Arc::new(AtomicBool::new(false)),
+            hardware: None,
+        }
+    }
+}
+
+/// What a run did.
+#[derive(Debug, Clone)]
+pub struct RunReport {
+    pub backend: &'static str,
+    pub ticks: u64,
+    pub expected_ticks: u64,
+    pub overruns: u64,
+    pub skipped_ticks: u64,
+    pub dropped_records: u64,
+    pub fault: Option<FaultRecord>,
+    pub fault_message: Option<String>,
+    pub setup: RtSetup,
+    pub metrics: RunMetrics,
+    /// period statistics of |period − T| over the run [s]: p50, p99, max
+    pub jitter_s: [f64; 3],
+    pub periods_s: Vec<f64>,
+    pub duration_s: f64,
+}
+
+fn build_backend(s: &RtSettings, backend: Backend, address: &str, rig: &Rig) -> Result<Box<dyn Hardware>, RtError> {
+    Ok(match backend {
+        Backend::Mock => Box::new(crate::mock::MockHardware::new(rig.encoder.count_m, s.force.n_per_v, s.force.offset_v)),
+        Backend::Virtual => {
+            let wait = Duration::from_secs_f64((0.6 * s.period_s).max(200e-6));
+            Box::new(crate::virtual_rig::VirtualHardware::new(address, rig.encoder.counter_bits, wait, Duration::from_secs_f64(s.virtual_.connect_timeout_s)))
+        }
+        Backend::Comedi => Box::new(crate::comedi::ComediHardware::new(s.comedi.clone(), rig)?),
+    })
+}
+
+fn profile_json(p: &Profile) -> String {
+    let steps: Vec<String> = p.steps.iter().map(|(t, x)| format!("[{t:e},{x:e}]")).collect();
+    format!("{{\"name\":{},\"initial_m\":{:e},\"steps\":[{}],\"end_s\":{:e}}}", log::json_str(&p.name), p.initial_m, steps.join(","), p.end_s)
+}
+
+/// Runs the loop to the end of the profile, a fault or a stop.
+pub fn run(mut opts: RunOptions) -> Result<RunReport, RtError> {
+    let rig = opts.rig.clone();
+    let settings = RtSettings::from_rig(&rig)?;
+    let backend = opts.backend.unwrap_or(settings.backend);
+    let address = opts.address.clone().unwrap_or_else(|| settings.virtual_.address.clone());
+    let mut profile = opts.profile.clone();
+    if let Some(d) = opts.duration_s {
+        if !(d.is_finite() && d > 0.0) {
+            return Err(RtError::Input(format!("--duration-s: got {d}; allowed: a finite number of seconds > 0")));
+        }
+        profile.end_s = profile.end_s.min(d);
+        profile.steps.retain(|(t, _)| *t < profile.end_s);
+    }
+    profile.check_within(rig.cylinder.stroke_m)?;
+    let s = &settings.safety;
+    for (t, x) in std::iter::once((0.0, profile.initial_m)).chain(profile.steps.iter().copied()) {
+        if x < s.soft_min_m || x > s.soft_max_m {
+            return Err(RtError::Input(format!(
+                "profile: setpoint {:.3} mm at t = {t} s; allowed: within the soft limits [{:.3}, {:.3}] mm (hardware.safety)",
+                x * 1e3, s.soft_min_m * 1e3, s.soft_max_m * 1e3
+            )));
+        }
+    }
+    let hw = match opts.hardware.take() {
+        Some(h) => h,
+        None => build_backend(&settings, backend, &address, &rig)?,
+    };
+    let mut hw = Managed::new(hw);
+    let backend_name = hw.name();
+    let run_info = format!(
+        "{{\"rig\":{},\"controller\":{},\"controller_toml\":{},\"profile\":{},\"rate_hz\":{:e},\"backend\":{},\"address\":{},\"rig_toml\":{}}}",
+        log::json_str(&rig.name),
+        log::json_str(&opts.controller_name),
+        log::json_str(&opts.controller.to_toml_string()),
+        profile_json(&profile),
+        rig.control.rate_hz,
+        log::json_str(backend_name),
+        log::json_str(if backend_name == "virtual" { &address } else { "" }),
+        log::json_str(&rig.to_toml_string()),
+    );
+    let log = match &opts.log_path {
+        Some(p) => Some(McapLog::create(p, &run_info)?),
+        None => None,
+    };
+    hw.configure().map_err(RtError::Hardware)?;
+    hw.activate().map_err(RtError::Hardware)?;
+
+    let (tx, rx) = rtrb::RingBuffer::<LogItem>::new(settings.log_queue_ticks);
+    let logger = log::spawn_logger(log, rx, opts.status);
+    let stop = opts.stop.clone();
+    let controller = opts.controller;
+    let settings_c = settings.clone();
+    let rig_c = rig.clone();
+    let profile_c = profile.clone();
+    let loop_thread = std::thread::Builder::new()
+        .name("pneumri-rt".into())
+        .spawn(move || {
+            let _signals = StopSignals::install();
+            let mut setup = RtSetup::default();
+            if settings_c.lock_memory {
+                clock::lock_memory(&mut setup);
+            }
+            clock::request_fifo(settings_c.rt_priority, &mut setup);
+            let out = run_loop(&rig_c, &settings_c, &controller, &profile_c, &mut hw, tx, &stop);
+            clock::unlock_memory(&setup);
+            (out, setup, hw)
+        })
+        .map_err(|e| RtError::Io(format!("cannot start the loop thread: {e}")))?;
+    let (out, setup, _hw) = loop_thread.join().map_err(|_| RtError::Io("the loop thread panicked".into()))?;
+    let stats = logger.join().map_err(|_| RtError::Io("the logger thread panicked".into()))?;
+    stats?;
+    let metrics = run_metrics(&out.t, &out.x, &profile.segments());
+    let mut dev: Vec<f64> = out.periods.iter().map(|p| (p - settings.period_s).abs()).collect();
+    dev.sort_by(|a, b| a.total_cmp(b));
+    let q = |f: f64| if dev.is_empty() { f64::NAN } else { dev[((dev.len() - 1) as f64 * f).round() as usize] };
+    Ok(RunReport {
+        backend: backend_name,
+        ticks: out.end.ticks,
+        expected_ticks: out.end.expected_ticks,
+        overruns: out.end.overruns,
+        skipped_ticks: out.end.skipped_ticks,
+        dropped_records: out.end.dropped_records,
+        fault_message: out.fault.map(|f| f.message()),
+        fault: out.fault,
+        setup,
+        metrics,
+        jitter_s: [q(0.5), q(0.99), q(1.0)],
+        periods_s: out.periods,
+        duration_s: out.duration_s,
+    })
+}
+
+struct LoopOut {
+    end: EndRecord,
+    fault: Option<FaultRecord>,
+    t: Vec<f64>,
+    x: Vec<f64>,
+    periods: Vec<f64>,
+    duration_s: f64,
+}
+
+fn run_loop(
+    rig: &Rig,
+    settings: &RtSettings,
+    cfg: &ControllerConfig,
+    profile: &Profile,
+    hw: &mut Managed,
+    mut tx: rtrb::Producer<LogItem>,
+    stop: &AtomicBool,
+) -> LoopOut {
+    let period_s = settings.period_s;
+    let period_ns = (period_s * 1e9).round() as i64;
+    let expected = (profile.end_s / period_s + 1e-9).floor() as u64 + 1;
+    let cap = expected as usize + 16;
+    // everything the loop needs, allocated before it starts
+    let mut t_all: Vec<f64> = Vec::with_capacity(cap);
+    let mut x_all: Vec<f64> = Vec::with_capacity(cap);
+    let mut periods: Vec<f64> = Vec::with_capacity(cap);
+    let mut controller = cfg.build(rig);
+    controller.reset();
+    let path = CommandPath::from_rig(rig);
+    let nominal = rig.nominal_gauge_pa();
+    let count_m = rig.encoder.count_m;
+    let force = settings.force.clone();
+    let force_range = (rig.daq.ai_min_v, rig.daq.ai_max_v);
+    let mut sup = Supervisor::new(settings.safety.clone(), count_m);
+    let mut readings = Readings::default();
+    let realise = |p1: f64, p2: f64| {
+        let (_, v1, c1) = path.realise(p1);
+        let (_, v2, c2) = path.realise(p2);
+        Commands { valve_pa: [c1, c2], valve_volts: [v1, v2] }
+    };
+    let hold_cmd = realise(nominal, nominal);
+    let vent_cmd = realise(0.0, 0.0);
+
+    let mut end = EndRecord { expected_ticks: expected, ..EndRecord::default() };
+    let mut consecutive = 0u32;
+    let mut fault: Option<FaultRecord> = None;
+    let t0 = now_ns();
+    let mut deadline = t0;
+    let mut prev_wake = t0 - period_ns;
+    let _ = sup.start(0.0);
+    let mut tick: u64 = 0;
+    let mut vented = false;
+    loop {
+        sleep_until_ns(deadline);
+        let wake = now_ns();
+        let t = (wake - t0) as f64 * 1e-9;
+        let measured_period = (wake - prev_wake) as f64 * 1e-9;
+        prev_wake = wake;
+        if tick > 0 && periods.len() < periods.capacity() {
+            periods.push(measured_period);
+        }
+
+        let status = hw.read(t, measured_period, &mut readings);
+        let position = readings.counts as f64 * count_m;
+        let setpoint = profile.setpoint_at(t);
+        let force_n = (readings.force_volts - force.offset_v) * force.n_per_v;
+        let mut input = TickInput {
+            t_s: t,
+            tick,
+            status,
+            readings: &readings,
+            position_m: position,
+            setpoint_m: setpoint,
+            velocity_m_s: f64::NAN,
+            command_pa: 0.0,
+            consecutive_overruns: consecutive,
+            force_range_v: force_range,
+        };
+        let mut new_fault = None;
+        if fault.is_none() && (stop.load(Ordering::Relaxed) || StopSignals::requested()) {
+            let why = if stop.load(Ordering::Relaxed) { "stop command" } else { "SIGINT/SIGTERM" };
+            new_fault = Some(sup.trip(FaultCause::OperatorStop, t, tick, f64::NAN, f64::NAN, why));
+        }
+        if fault.is_none() && new_fault.is_none() {
+            new_fault = sup.check_reading(&input);
+        }
+        let mut u = f64::NAN;
+        let mut velocity = f64::NAN;
+        if fault.is_none() && new_fault.is_none() {
+            let m = Measurement {
+                t_s: t,
+                setpoint_m: setpoint,
+                position_m: position,
+                external_force_n: if force.to_controller { force_n } else { f64::NAN },
+            };
+            u = controller.update(&m);
+            velocity = controller.velocity_estimate();
+            input.command_pa = u;
+            input.velocity_m_s = velocity;
+            new_fault = sup.check_command(&input);
+        }
+        if let Some(f) = new_fault {
+            fault = Some(f);
+            // error transition: the safe state first, then the record
+            hw.error(&hold_cmd);
+            if tx.push(LogItem::Fault(f)).is_err() {
+                end.dropped_records += 1;
+            }
+        }
+        let state = sup.state(t);
+        let cmd = match state {
+            SupervisorState::Ok => realise(nominal + u, nominal - u),
+            SupervisorState::SafeHold => hold_cmd,
+            SupervisorState::Vented => vent_cmd,
+        };
+        let _write_status: Status = if state == SupervisorState::Ok { hw.write(t, measured_period, &cmd) } else { hw.write_safe(&cmd) };
+        if state == SupervisorState::Vented {
+            vented = true;
+        }
+        let done = now_ns();
+        let rec = TickRecord {
+            tick,
+            t_s: t,
+            period_s: if tick == 0 { f64::NAN } else { measured_period },
+            work_s: (done - wake) as f64 * 1e-9,
+            latency_s: (wake - deadline) as f64 * 1e-9,
+            setpoint_m: setpoint,
+            encoder_counts: readings.counts,
+            position_m: position,
+            position_true_m: readings.position_true_m,
+            velocity_m_s: velocity,
+            velocity_true_m_s: readings.velocity_true_m_s,
+            command_pa: u,
+            valve1_command_pa: cmd.valve_pa[0],
+            valve2_command_pa: cmd.valve_pa[1],
+            valve1_volts: cmd.valve_volts[0],
+            valve2_volts: cmd.valve_volts[1],
+            p1_pa: readings.p1_pa,
+            p2_pa: readings.p2_pa,
+            friction_n: readings.friction_n,
+            force_external_n: f64::NAN,
+            force_measured_n: force_n,
+            force_volts: readings.force_volts,
+            overruns: end.overruns,
+            read_status: match status {
+                Status::Ok => 0,
+                Status::NoData => 1,
+                Status::Error(_) => 2,
+            },
+            supervisor: state.code(),
+        };
+        if tx.push(LogItem::Tick(rec)).is_err() {
+            end.dropped_records += 1;
+        }
+        if fault.is_none() && t_all.len() < t_all.capacity() {
+            t_all.push(t);
+            x_all.push(position);
+        }
+        end.ticks += 1;
+        tick += 1;
+        if vented || (fault.is_none() && t + 0.5 * period_s >= profile.end_s) {
+            break;
+        }
+        deadline += period_ns;
+        let after = now_ns();
+        if after > deadline {
+            end.overruns += 1;
+            consecutive += 1;
+            if after > deadline + period_ns {
+                let skip = (after - deadline) / period_ns;
+                deadline += skip * period_ns;
+                end.skipped_ticks += skip as u64;
+            }
+        } else {
+            consecutive = 0;
+        }
+    }
+    let duration_s = (now_ns() - t0) as f64 * 1e-9;
+    if fault.is_none() {
+        let _ = hw.shutdown(&vent_cmd);
+    } else {
+        let _ = hw.write_safe(&vent_cmd);
+    }
+    end.fault = fault.is_some();
+    let _ = tx.push(LogItem::End(end));
+    LoopOut { end, fault, t: t_all, x: x_all, periods, duration_s }
+}

@@ -1,0 +1,394 @@
+//! The virtual rig: the simulator's `Plant`, paced to the wall clock, behind
+//! the UDP protocol of `protocol` — and the `virtual` backend that talks to it.
+//!
+//! The rig is event-driven: on every datagram it first advances the plant by
+//! whole substeps up to the wall-clock time since the last RESET, then acts
+//! (sample for READ, new valve commands for WRITE). So a loop that reads,
+//! computes and writes once per period sees the plant the simulator would,
+//! with the real timing of the loop in between.
+
+use std::net::{SocketAddr, UdpSocket};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use pneumri_core::daq::{unwrap_counter, wrap_counter, ValveMap};
+use pneumri_core::{Plant, PlantState, Rig};
+
+use crate::clock::now_ns;
+use crate::config::ForceSettings;
+use crate::hardware::{Commands, Hardware, Readings, Status};
+use crate::protocol::{fault, kind, Reply, Request, REPLY_LEN, REQUEST_LEN};
+use crate::RtError;
+
+/// A fault to inject at plant time `at_s` (NaN: at once).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FaultPlan {
+    pub code: u32,
+    pub param: f64,
+    pub at_s: f64,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct ActiveFaults {
+    glitch_counts: i64,
+    frozen: Option<i64>,
+    drop_replies: bool,
+    valve_stuck: bool,
+    nonfinite_force: bool,
+    offset_counts: i64,
+}
+
+/// What a `serve` did.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ServeReport {
+    pub requests: u64,
+    pub plant_time_s: f64,
+}
+
+/// The virtual rig server.
+pub struct VirtualRig {
+    plant: Plant,
+    state: PlantState,
+    socket: UdpSocket,
+    valve: ValveMap,
+    force: ForceSettings,
+    counter_bits: u32,
+    start_ns: i64,
+    planned: Vec<FaultPlan>,
+    active: ActiveFaults,
+    schedule: Vec<FaultPlan>,
+    last_counts: i64,
+}
+
+impl VirtualRig {
+    /// Binds the rig to `address` ("127.0.0.1:0" picks a free port).
+    pub fn bind(rig: &Rig, address: &str) -> Result<VirtualRig, RtError> {
+        let settings = crate::RtSettings::from_rig(rig)?;
+        let plant = Plant::new(rig)?;
+        let socket = UdpSocket::bind(address)
+            .map_err(|e| RtError::Input(format!("--address: got \"{address}\"; allowed: a free local UDP address host:port ({e})")))?;
+        socket.set_read_timeout(Some(Duration::from_millis(50))).map_err(|e| RtError::Io(e.to_string()))?;
+        let state = plant.initial_state();
+        let last_counts = plant.encoder_counts(&state);
+        Ok(VirtualRig {
+            valve: ValveMap::from_rig(rig),
+            force: settings.force,
+            counter_bits: rig.encoder.counter_bits,
+            plant,
+            state,
+            socket,
+            start_ns: now_ns(),
+            planned: Vec::new(),
+            active: ActiveFaults::default(),
+            schedule: Vec::new(),
+            last_counts,
+        })
+    }
+
+    pub fn local_addr(&self) -> SocketAddr {
+        self.socket.local_addr().expect("bound socket has an address")
+    }
+
+    /// Plans a fault (kept across RESETs: it fires at `at_s` of every run).
+    pub fn plan_fault(&mut self, f: FaultPlan) {
+        self.planned.push(f);
+        self.schedule.push(f);
+    }
+
+    fn restart(&mut self) {
+        self.state = self.plant.initial_state();
+        self.start_ns = now_ns();
+        self.active = ActiveFaults::default();
+        self.schedule = self.planned.clone();
+        self.last_counts = self.plant.encoder_counts(&self.state);
+    }
+
+    fn advance_to_now(&mut self) {
+        let elapsed = (now_ns() - self.start_ns) as f64 * 1e-9;
+        let target = (elapsed / self.plant.dt_s).floor() as u64;
+        while self.state.substep < target {
+            self.plant.step(&mut self.state);
+        }
+        let t = self.state.t_s;
+        let mut i = 0;
+        while i < self.schedule.len() {
+            let f = self.schedule[i];
+            if !(f.at_s > t) {
+                self.apply(f);
+                self.schedule.swap_remove(i);
+            } else {
+                i += 1;
+            }
+        }
+    }
+
+    fn apply(&mut self, f: FaultPlan) {
+        match f.code {
+            fault::ENCODER_GLITCH => self.active.glitch_counts = if f.param.is_finite() && f.param != 0.0 { f.param as i64 } else { 2000 },
+            fault::ENCODER_FROZEN => self.active.frozen = Some(self.last_counts),
+            fault::DROP_REPLIES => self.active.drop_replies = true,
+            fault::VALVE_STUCK => self.active.valve_stuck = true,
+            fault::NONFINITE_FORCE => self.active.nonfinite_force = true,
+            fault::ENCODER_OFFSET => {
+                let m = if f.param.is_finite() { f.param } else { 0.01 };
+                self.active.offset_counts = (m / self.plant.count_m).round() as i64;
+            }
+            _ => {}
+        }
+    }
+
+    fn sample(&mut self, kind: u16, seq: u32) -> Reply {
+        let mut counts = self.plant.encoder_counts(&self.state) + self.active.offset_counts;
+        if let Some(c) = self.active.frozen {
+            counts = c;
+        }
+        self.last_counts = counts;
+        if self.active.glitch_counts != 0 {
+            counts += self.active.glitch_counts;
+            self.active.glitch_counts = 0;
+        }
+        let (p1, p2) = self.plant.chamber_pressures(&self.state);
+        let force_v = if self.active.nonfinite_force {
+            f64::NAN
+        } else {
+            self.force.offset_v + self.state.external_force_n / self.force.n_per_v
+        };
+        Reply {
+            kind,
+            seq,
+            counter: wrap_counter(counts, self.counter_bits) as u32,
+            t_s: self.state.t_s,
+            force_v,
+            x_true_m: self.state.piston.x_m,
+            v_true_m_s: self.state.piston.v_m_s,
+            p1_pa: p1,
+            p2_pa: p2,
+            friction_n: self.state.piston.friction_n,
+        }
+    }
+
+    /// Serves requests until SHUTDOWN, `stop` or a SIGINT/SIGTERM.
+    pub fn serve(&mut self, stop: &AtomicBool) -> Result<ServeReport, RtError> {
+        let mut buf = [0u8; 256];
+        let mut out = [0u8; REPLY_LEN];
+        let mut report = ServeReport::default();
+        let _signals = crate::runner::StopSignals::install();
+        loop {
+            if stop.load(Ordering::Relaxed) || crate::runner::StopSignals::requested() {
+                break;
+            }
+            let (n, peer) = match self.socket.recv_from(&mut buf) {
+                Ok(x) => x,
+                Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut | std::io::ErrorKind::Interrupted) => continue,
+                // an ICMP error from a client that went away: keep serving
+                Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => continue,
+                Err(e) => return Err(RtError::Io(format!("virtual rig: {e}"))),
+            };
+            let Some(req) = Request::decode(&buf[..n]) else { continue };
+            report.requests += 1;
+            if req.kind == kind::RESET {
+                self.restart();
+            } else {
+                self.advance_to_now();
+            }
+            let reply = match req.kind {
+                kind::READ => {
+                    let r = self.sample(kind::READ, req.seq);
+                    if self.active.drop_replies {
+                        None
+                    } else {
+                        Some(r)
+                    }
+                }
+                kind::WRITE => {
+                    if !self.active.valve_stuck {
+                        let (p1, p2) = (self.valve.pressure_for(req.a), self.valve.pressure_for(req.b));
+                        if p1.is_finite() && p2.is_finite() {
+                            self.plant.set_commands(&mut self.state, p1, p2);
+                        }
+                    }
+                    None
+                }
+                kind::INJECT => {
+                    let f = FaultPlan { code: req.arg, param: req.a, at_s: req.b };
+                    if f.at_s.is_finite() {
+                        self.schedule.push(f);
+                    } else {
+                        self.apply(f);
+                    }
+                    Some(self.sample(kind::INJECT, req.seq))
+                }
+                kind::RESET | kind::PING | kind::SHUTDOWN => Some(self.sample(req.kind, req.seq)),
+                _ => None,
+            };
+            if let Some(r) = reply {
+                r.encode(&mut out);
+                let _ = self.socket.send_to(&out, peer);
+            }
+            if req.kind == kind::SHUTDOWN {
+                break;
+            }
+        }
+        report.plant_time_s = self.state.t_s;
+        Ok(report)
+    }
+}
+
+/// Sends one request to a rig at `address` and waits up to `timeout` for the
+/// acknowledgement (for INJECT, RESET, SHUTDOWN, PING from tools and tests).
+pub fn send_request(address: &str, req: Request, timeout: Duration) -> Result<Reply, RtError> {
+    let sock = UdpSocket::bind("127.0.0.1:0").map_err(|e| RtError::Io(e.to_string()))?;
+    sock.connect(address).map_err(|e| RtError::Input(format!("--address: got \"{address}\"; allowed: host:port ({e})")))?;
+    sock.set_read_timeout(Some(timeout)).map_err(|e| RtError::Io(e.to_string()))?;
+    let mut buf = [0u8; REQUEST_LEN];
+    req.encode(&mut buf);
+    sock.send(&buf).map_err(|e| RtError::Hardware(format!("virtual rig at {address}: {e}")))?;
+    let mut rb = [0u8; 256];
+    loop {
+        let n = sock.recv(&mut rb).map_err(|e| RtError::Hardware(format!("virtual rig at {address} did not answer: {e}")))?;
+        if let Some(r) = Reply::decode(&rb[..n]) {
+            if r.seq == req.seq {
+                return Ok(r);
+            }
+        }
+    }
+}
+
+/// The `virtual` backend: the loop's side of the protocol.
+pub struct VirtualHardware {
+    address: String,
+    socket: Option<UdpSocket>,
+    seq: u32,
+    counts: i64,
+    counter_bits: u32,
+    reply_wait: Duration,
+    connect_timeout: Duration,
+    first: bool,
+}
+
+impl VirtualHardware {
+    /// `reply_wait`: how long a `read` waits for its reply (a fraction of the period).
+    pub fn new(address: &str, counter_bits: u32, reply_wait: Duration, connect_timeout: Duration) -> Self {
+        VirtualHardware { address: address.to_string(), socket: None, seq: 0, counts: 0, counter_bits, reply_wait, connect_timeout, first: true }
+    }
+
+    fn exchange(&mut self, kind: u16, timeout: Duration) -> Result<Reply, String> {
+        let sock = self.socket.as_ref().ok_or("not configured")?;
+        sock.set_read_timeout(Some(Duration::from_millis(100))).map_err(|e| e.to_string())?;
+        let deadline = now_ns() + timeout.as_nanos() as i64;
+        let mut buf = [0u8; REQUEST_LEN];
+        let mut rb = [0u8; 256];
+        while now_ns() < deadline {
+            self.seq = self.seq.wrapping_add(1);
+            Request { kind, seq: self.seq, arg: 0, a: 0.0, b: 0.0 }.encode(&mut buf);
+            let _ = sock.send(&buf);
+            if let Ok(n) = sock.recv(&mut rb) {
+                if let Some(r) = Reply::decode(&rb[..n]) {
+                    if r.seq == self.seq {
+                        return Ok(r);
+                    }
+                }
+            } else {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        }
+        Err(format!("the virtual rig at {} does not answer (start one with `pneumri virtual-rig --address {}`)", self.address, self.address))
+    }
+}
+
+impl Hardware for VirtualHardware {
+    fn name(&self) -> &'static str {
+        "virtual"
+    }
+
+    fn configure(&mut self) -> Result<(), String> {
+        let target: SocketAddr = self.address.parse().map_err(|e| format!("hardware.virtual.address: got \"{}\"; allowed: ip:port ({e})", self.address))?;
+        let local = if target.ip().is_loopback() { "127.0.0.1:0" } else { "0.0.0.0:0" };
+        let sock = UdpSocket::bind(local).map_err(|e| e.to_string())?;
+        sock.connect(target).map_err(|e| e.to_string())?;
+        self.socket = Some(sock);
+        self.exchange(kind::PING, self.connect_timeout).map(|_| ())
+    }
+
+    fn activate(&mut self) -> Result<(), String> {
+        let r = self.exchange(kind::RESET, self.connect_timeout)?;
+        self.counts = unwrap_counter(0, r.counter as u64, self.counter_bits);
+        self.first = true;
+        let sock = self.socket.as_ref().ok_or("not configured")?;
+        // drain anything left from before the reset
+        sock.set_nonblocking(true).map_err(|e| e.to_string())?;
+        let mut rb = [0u8; 256];
+        while sock.recv(&mut rb).is_ok() {}
+        sock.set_nonblocking(false).map_err(|e| e.to_string())?;
+        sock.set_read_timeout(Some(self.reply_wait)).map_err(|e| e.to_string())?;
+        Ok(())
+    }
+
+    fn deactivate(&mut self) -> Result<(), String> {
+        Ok(())
+    }
+
+    fn read(&mut self, _t: f64, _period: f64, out: &mut Readings) -> Status {
+        let Some(sock) = self.socket.as_ref() else { return Status::Error("not_configured") };
+        self.seq = self.seq.wrapping_add(1);
+        let mut buf = [0u8; REQUEST_LEN];
+        Request { kind: kind::READ, seq: self.seq, arg: 0, a: 0.0, b: 0.0 }.encode(&mut buf);
+        if let Err(e) = sock.send(&buf) {
+            return io_status(&e);
+        }
+        let mut rb = [0u8; 256];
+        let deadline = now_ns() + self.reply_wait.as_nanos() as i64;
+        loop {
+            match sock.recv(&mut rb) {
+                Ok(n) => {
+                    let Some(r) = Reply::decode(&rb[..n]) else { continue };
+                    if r.seq != self.seq || r.kind != kind::READ {
+                        // a late reply to an earlier read: skip it
+                        if now_ns() > deadline {
+                            return Status::NoData;
+                        }
+                        continue;
+                    }
+                    self.counts = if self.first {
+                        self.first = false;
+                        unwrap_counter(0, r.counter as u64, self.counter_bits)
+                    } else {
+                        unwrap_counter(self.counts, r.counter as u64, self.counter_bits)
+                    };
+                    out.counts = self.counts;
+                    out.force_volts = r.force_v;
+                    out.position_true_m = r.x_true_m;
+                    out.velocity_true_m_s = r.v_true_m_s;
+                    out.p1_pa = r.p1_pa;
+                    out.p2_pa = r.p2_pa;
+                    out.friction_n = r.friction_n;
+                    return Status::Ok;
+                }
+                Err(e) => return io_status(&e),
+            }
+        }
+    }
+
+    fn write(&mut self, _t: f64, _period: f64, cmd: &Commands) -> Status {
+        let Some(sock) = self.socket.as_ref() else { return Status::Error("not_configured") };
+        let mut buf = [0u8; REQUEST_LEN];
+        self.seq = self.seq.wrapping_add(1);
+        Request { kind: kind::WRITE, seq: self.seq, arg: 0, a: cmd.valve_volts[0], b: cmd.valve_volts[1] }.encode(&mut buf);
+        match sock.send(&buf) {
+            Ok(_) => Status::Ok,
+            Err(e) => io_status(&e),
+        }
+    }
+
+    fn reset(&mut self) {
+        self.socket = None;
+    }
+}
+
+fn io_status(e: &std::io::Error) -> Status {
+    match e.kind() {
+        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut | std::io::ErrorKind::Interrupted => Status::NoData,
+        std::io::ErrorKind::ConnectionRefused | std::io::ErrorKind::ConnectionReset => Status::Error("comm_lost"),
+        _ => Status::Error("comm_error"),
+    }
+}

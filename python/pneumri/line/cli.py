@@ -1,0 +1,132 @@
+"""CLI commands of the line models: line-response and fit-foptd."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+
+def register(sub) -> None:
+    p = sub.add_parser("line-response", help="closed-end pressure step response of a transmission line")
+    p.add_argument("--model", choices=["distributed", "linear", "foptd"], default="distributed",
+                   help="distributed (finite volumes), linear (Iberall/Nichols theory), foptd (eq. 5 of the rig)")
+    p.add_argument("--rig", default="desai2011", help="rig for gas properties, cells and the foptd model (default desai2011)")
+    p.add_argument("--length-m", type=float, default=9.0)
+    p.add_argument("--diameter-mm", type=float, default=3.175)
+    p.add_argument("--mean-pressure-kpa-abs", type=float, default=101.325)
+    p.add_argument("--end-volume-cm3", type=float, default=20.0)
+    p.add_argument("--step-kpa", type=float, default=1.0)
+    p.add_argument("--duration-s", type=float, default=0.6)
+    p.add_argument("--cells", type=int, default=None, help="finite volumes per line (default: the rig's line.cells)")
+    p.add_argument("--out", required=True, help="output directory (step.csv, step.png; frequency.csv for linear)")
+    p.set_defaults(func=cmd_line_response)
+
+    p = sub.add_parser("fit-foptd", help="fit eq. (5)'s form (g s + p)/(s + p) e^(-tau s) to a step response CSV")
+    p.add_argument("csv", help="CSV with columns t_s, response (normalized to the step)")
+    p.add_argument("--delay-threshold", type=float, default=None,
+                   help="take the delay as the front's arrival at this fraction of the step (e.g. 0.01) instead of the least-squares delay")
+    p.set_defaults(func=cmd_fit_foptd)
+
+
+def _check_positive(name: str, value: float) -> float:
+    from pneumri.errors import InputError
+
+    if not (math.isfinite(value) and value > 0):
+        raise InputError(f"{name}: got {value}; allowed: a finite number > 0")
+    return value
+
+
+def _gas(rig):
+    from pneumri.line.linear import Gas
+
+    return Gas(gas_constant_j_kg_k=rig["air.gas_constant_j_kg_k"], heat_capacity_ratio=rig["air.gamma"],
+               viscosity_pa_s=rig["air.viscosity_pa_s"], temperature_k=rig["air.temperature_k"],
+               prandtl_number=rig["air.prandtl_number"])
+
+
+def distributed_valve_line_step(rig, duration_s: float, dt_s: float):
+    """The rig's valve (eq. 1) and distributed line into the cap-side chamber at
+    mid-stroke, at the nominal pressure: (t, normalized response)."""
+    from pneumri import _core
+
+    volume = rig["cylinder.cap_dead_volume_m3"] + rig["cylinder.cap_area_m2"] * 0.5 * rig["cylinder.stroke_m"]
+    mean = rig["supply.nominal_pa"] + (rig["supply.atmospheric_pa"] if rig["supply.pressure_reference"] == "gauge" else 0.0)
+    t, y = _core.line_step_response(rig._rig, rig["line.length_m"], rig["line.inner_diameter_m"], mean, volume,
+                                     1e3, duration_s, sample_dt_s=dt_s, with_valve=True)
+    return np.asarray(t), np.asarray(y)
+
+
+def cmd_line_response(args) -> int:
+    import pandas as pd
+
+    from pneumri import _core
+    from pneumri._output import atomic_output_dir
+    from pneumri.plots import plot_step_responses
+    from pneumri.rig import load_rig
+
+    length = _check_positive("--length-m", args.length_m)
+    diameter = _check_positive("--diameter-mm", args.diameter_mm) * 1e-3
+    mean = _check_positive("--mean-pressure-kpa-abs", args.mean_pressure_kpa_abs) * 1e3
+    volume = _check_positive("--end-volume-cm3", args.end_volume_cm3) * 1e-6
+    duration = _check_positive("--duration-s", args.duration_s)
+    if args.cells is not None and args.cells < 2:
+        from pneumri.errors import InputError
+
+        raise InputError(f"--cells: got {args.cells}; allowed: an integer >= 2")
+    step = args.step_kpa * 1e3
+    rig = load_rig(args.rig)
+    freq = None
+    if args.model == "distributed":
+        t, y = _core.line_step_response(rig._rig, length, diameter, mean, volume, step, duration, cells=args.cells)
+        t, y = np.asarray(t), np.asarray(y)
+        label = f"distributed ({args.cells or rig['line.cells']} cells)"
+    elif args.model == "linear":
+        from pneumri.line.linear import frequency_response, step_response
+
+        gas = _gas(rig)
+        t = np.linspace(0.0, duration, int(round(duration / 1e-4)) + 1)
+        y = np.real(step_response(t, length, diameter, mean, volume, gas))
+        f = np.linspace(0.1, 50.0, 500)
+        mag, phase = frequency_response(f, length, diameter, mean, volume, gas)
+        freq = pd.DataFrame({"f_hz": f, "magnitude": mag, "phase_deg": phase})
+        label = "linear theory"
+    else:
+        from pneumri.line.fit import foptd_step
+
+        t = np.linspace(0.0, duration, int(round(duration / 1e-4)) + 1)
+        y = foptd_step(t, rig["line.delay_s"], rig["line.pole_rad_s"], rig["line.hf_gain"])
+        label = "eq. (5) of the rig"
+    with atomic_output_dir(args.out) as out:
+        pd.DataFrame({"t_s": t, "response": y}).to_csv(out / "step.csv", index=False, float_format="%.9g")
+        if freq is not None:
+            freq.to_csv(out / "frequency.csv", index=False, float_format="%.9g")
+        plot_step_responses([(label, t, y)], out / "step.png",
+                            title=f"{length:g} m x {diameter*1e3:g} mm line, {mean/1e3:g} kPa abs, {volume*1e6:g} cm3 end volume")
+    from pneumri.line.linear import first_crossing
+
+    print(f"{label}: arrival (10 %) {first_crossing(t, y, 0.1)*1e3:.2f} ms, half rise {first_crossing(t, y, 0.5)*1e3:.2f} ms, "
+          f"value at {duration:g} s = {y[-1]:.4f} -> {args.out}")
+    return 0
+
+
+def cmd_fit_foptd(args) -> int:
+    import pandas as pd
+
+    from pneumri.errors import InputError
+    from pneumri.line.fit import fit_foptd
+
+    path = Path(args.csv)
+    if not path.is_file():
+        raise InputError(f"csv: got {args.csv!r}; allowed: an existing CSV file with columns t_s, response")
+    df = pd.read_csv(path)
+    missing = [c for c in ("t_s", "response") if c not in df.columns]
+    if missing:
+        raise InputError(f"csv: {args.csv} lacks column(s) {', '.join(missing)}; allowed: columns t_s, response")
+    fit = fit_foptd(df["t_s"].to_numpy(float), df["response"].to_numpy(float), delay_threshold=args.delay_threshold)
+    print(f"delay      {fit.delay_s*1e3:9.3f} ± {fit.delay_std_s*1e3:.3f} ms")
+    print(f"pole       {fit.pole_rad_s:9.3f} ± {fit.pole_std_rad_s:.3f} rad/s")
+    print(f"hf gain    {fit.hf_gain:9.4f} ± {fit.hf_gain_std:.4f}")
+    print(f"rms residual {fit.rms_residual:.4f}")
+    return 0
