@@ -382,9 +382,11 @@ impl ModelObserver {
         }
         self.last_sample_m = position_m;
         if self.ticks == 0 {
+            // first sample: taken as at rest, the modelled force (the rod bias at
+            // nominal pressures) balanced by the rest (friction, end stop)
             self.position_m = position_m;
             self.velocity_now_m_s = 0.0;
-            self.disturbance_n = 0.0;
+            self.disturbance_n = -self.rod_bias_force_n;
         } else {
             let t_a = (self.ticks - 1) as f64 * t;
             let mut s = self.pressure;

@@ -58,6 +58,8 @@ pub struct Plant {
     pub cascade: Cascade,
     /// line transport delay [s]
     pub delay_s: f64,
+    /// cascade decays over one substep, (e^(−p_valve h), e^(−p_line h))
+    pub substep_decay: (f64, f64),
     /// substep length h [s]
     pub dt_s: f64,
     /// substeps per control period
@@ -140,7 +142,12 @@ impl Plant {
     pub fn new(rig: &Rig) -> Result<Plant> {
         rig.validate()?;
         let substeps = rig.substeps_per_tick();
+        let cascade = Cascade {
+            valve: LeadLag { pole_rad_s: rig.valve.pole_rad_s, hf_gain: rig.valve.hf_gain },
+            line: LeadLag { pole_rad_s: rig.line.pole_rad_s, hf_gain: rig.line.hf_gain },
+        };
         Ok(Plant {
+            substep_decay: cascade.decay(1.0 / rig.simulation.substep_hz),
             mass_kg: rig.piston.mass_kg,
             cap_area_m2: rig.cylinder.cap_area_m2,
             rod_side_area_m2: rig.cylinder.rod_side_area_m2,
@@ -150,10 +157,7 @@ impl Plant {
             friction_position_m: rig.friction.position_m.clone(),
             friction_scale: rig.friction.scale.clone(),
             stick_velocity_m_s: rig.friction.stick_velocity_m_s,
-            cascade: Cascade {
-                valve: LeadLag { pole_rad_s: rig.valve.pole_rad_s, hf_gain: rig.valve.hf_gain },
-                line: LeadLag { pole_rad_s: rig.line.pole_rad_s, hf_gain: rig.line.hf_gain },
-            },
+            cascade,
             delay_s: rig.line.delay_s,
             dt_s: 1.0 / rig.simulation.substep_hz,
             substeps,
@@ -272,6 +276,10 @@ impl Plant {
         let (volumes, rates) = self.chamber_volumes(s.piston.x_m, s.piston.v_m_s);
         for (i, ch) in s.channels.iter_mut().enumerate() {
             match &mut ch.dynamics {
+                ChannelDynamics::Foptd { delay, lags } if delay.next_before(t1 + tol).is_none() => {
+                    // the common case: no command change reaches the lags in this substep
+                    self.cascade.advance_with(delay.current, lags, h, self.substep_decay);
+                }
                 ChannelDynamics::Foptd { delay, lags } => {
                     let mut t = t0;
                     while let Some((te, value)) = delay.next_before(t1 + tol) {

@@ -71,9 +71,20 @@ impl Cascade {
         if h <= 0.0 {
             return;
         }
+        let decay = self.decay(h);
+        self.advance_with(u, s, h, decay);
+    }
+
+    /// (e^(−p_valve h), e^(−p_line h)): precomputed by the plant for its substep.
+    #[inline]
+    pub fn decay(&self, h: f64) -> (f64, f64) {
+        ((-self.valve.pole_rad_s * h).exp(), (-self.line.pole_rad_s * h).exp())
+    }
+
+    /// As `advance`, with the decays of `h` given.
+    #[inline]
+    pub fn advance_with(&self, u: f64, s: &mut CascadeState, h: f64, (ev, el): (f64, f64)) {
         let (pv, pl) = (self.valve.pole_rad_s, self.line.pole_rad_s);
-        let ev = (-pv * h).exp();
-        let el = (-pl * h).exp();
         // valve output within the hold: u + d·e^(−pv t)
         let d = (1.0 - self.valve.hf_gain) * (s.w_valve - u);
         let forced = if (pl - pv).abs() > 1e-9 * pl.max(pv) {

@@ -9,9 +9,11 @@ use std::time::Duration;
 
 use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyList};
 
-use pneumri_core::metrics::{run_metrics, RunMetrics};
+use crate::sim::metrics_dict;
+use pyo3::types::PyDict;
+
+use pneumri_core::metrics::run_metrics;
 use pneumri_rt::config::Backend;
 use pneumri_rt::protocol::{fault, Request};
 use pneumri_rt::virtual_rig::{self, FaultPlan};
@@ -27,28 +29,6 @@ fn rt_err(e: RtError) -> PyErr {
     }
 }
 
-fn metrics_dict<'py>(py: Python<'py>, m: &RunMetrics) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    d.set_item("max_final_error_m", m.max_final_error_m)?;
-    d.set_item("max_p2p_oscillation_m", m.max_p2p_oscillation_m)?;
-    d.set_item("all_settled", m.all_settled)?;
-    let steps = PyList::empty(py);
-    for s in &m.steps {
-        let sd = PyDict::new(py);
-        sd.set_item("t_start_s", s.t_start_s)?;
-        sd.set_item("from_m", s.from_m)?;
-        sd.set_item("to_m", s.to_m)?;
-        sd.set_item("final_error_m", s.final_error_m)?;
-        sd.set_item("overshoot_m", s.overshoot_m)?;
-        sd.set_item("p2p_oscillation_m", s.p2p_oscillation_m)?;
-        sd.set_item("settling_time_s", s.settling_time_s)?;
-        sd.set_item("settling_time_fine_s", s.settling_time_fine_s)?;
-        sd.set_item("settled", s.settled)?;
-        steps.append(sd)?;
-    }
-    d.set_item("steps", steps)?;
-    Ok(d)
-}
 
 /// Runs the real-time loop. Returns a dict (ticks, overruns, fault, ...);
 /// a supervisor fault is reported in it, not raised.

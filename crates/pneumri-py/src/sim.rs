@@ -239,7 +239,7 @@ impl Controller for PyController {
     }
 }
 
-fn metrics_dict<'py>(py: Python<'py>, m: &RunMetrics) -> PyResult<Bound<'py, PyDict>> {
+pub(crate) fn metrics_dict<'py>(py: Python<'py>, m: &RunMetrics) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("max_final_error_m", m.max_final_error_m)?;
     d.set_item("max_p2p_oscillation_m", m.max_p2p_oscillation_m)?;

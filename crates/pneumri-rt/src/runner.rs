@@ -206,7 +206,6 @@ pub fn run(mut opts: RunOptions) -> Result<RunReport, RtError> {
         None => None,
     };
     hw.configure().map_err(RtError::Hardware)?;
-    hw.activate().map_err(RtError::Hardware)?;
 
     let (tx, rx) = rtrb::RingBuffer::<LogItem>::new(settings.log_queue_ticks);
     let logger = log::spawn_logger(log, rx, opts.status);
@@ -224,13 +223,18 @@ pub fn run(mut opts: RunOptions) -> Result<RunReport, RtError> {
                 clock::lock_memory(&mut setup);
             }
             clock::request_fifo(settings_c.rt_priority, &mut setup);
-            let out = run_loop(&rig_c, &settings_c, &controller, &profile_c, &mut hw, tx, &stop);
+            // activate after the (slow) real-time setup, so the plant and the loop start together
+            let out = match hw.activate() {
+                Ok(()) => Ok(run_loop(&rig_c, &settings_c, &controller, &profile_c, &mut hw, tx, &stop)),
+                Err(e) => Err(RtError::Hardware(e)),
+            };
             clock::unlock_memory(&setup);
             (out, setup, hw)
         })
         .map_err(|e| RtError::Io(format!("cannot start the loop thread: {e}")))?;
     let (out, setup, _hw) = loop_thread.join().map_err(|_| RtError::Io("the loop thread panicked".into()))?;
     let stats = logger.join().map_err(|_| RtError::Io("the logger thread panicked".into()))?;
+    let out = out?;
     stats?;
     let metrics = run_metrics(&out.t, &out.x, &profile.segments());
     let mut dev: Vec<f64> = out.periods.iter().map(|p| (p - settings.period_s).abs()).collect();
@@ -330,6 +334,7 @@ fn run_loop(
             command_pa: 0.0,
             consecutive_overruns: consecutive,
             force_range_v: force_range,
+            period_s: measured_period,
         };
         let mut new_fault = None;
         if fault.is_none() && (stop.load(Ordering::Relaxed) || StopSignals::requested()) {

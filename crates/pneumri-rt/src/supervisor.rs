@@ -18,7 +18,7 @@ pub enum FaultCause {
     SoftLimit,
     /// |velocity estimate| above velocity_limit_m_s
     VelocityLimit,
-    /// encoder position changed by more than encoder_jump_m in one tick
+    /// encoder position changed by more than encoder_jump_m + velocity_limit_m_s × period in one tick
     EncoderJump,
     /// encoder unchanged for frozen_time_s while the error and |u| are large
     EncoderFrozen,
@@ -150,6 +150,8 @@ pub struct TickInput<'a> {
     pub consecutive_overruns: u32,
     /// force-input range (|volts| allowed)
     pub force_range_v: (f64, f64),
+    /// measured period since the previous tick [s]
+    pub period_s: f64,
 }
 
 /// The safety supervisor.
@@ -236,8 +238,11 @@ impl Supervisor {
         }
         if let Some(prev) = self.last_counts {
             let jump = (r.counts - prev) as f64 * self.count_m;
-            if jump.abs() > s.encoder_jump_m {
-                return Some(self.trip(FaultCause::EncoderJump, i.t_s, i.tick, jump.abs(), s.encoder_jump_m, "piston/position"));
+            // a late tick legitimately sees more travel: allow the velocity limit over the period
+            let period = if i.period_s.is_finite() { i.period_s } else { 0.0 };
+            let allowed = s.encoder_jump_m + s.velocity_limit_m_s * period;
+            if jump.abs() > allowed {
+                return Some(self.trip(FaultCause::EncoderJump, i.t_s, i.tick, jump.abs(), allowed, "piston/position"));
             }
             if r.counts != prev {
                 self.last_change_t = i.t_s;
@@ -314,6 +319,7 @@ mod tests {
             command_pa: u,
             consecutive_overruns: 0,
             force_range_v: (-10.0, 10.0),
+            period_s: 0.002,
         }
     }
 

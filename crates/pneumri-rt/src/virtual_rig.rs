@@ -173,6 +173,9 @@ impl VirtualRig {
         let mut out = [0u8; REPLY_LEN];
         let mut report = ServeReport::default();
         let _signals = crate::runner::StopSignals::install();
+        // the plant stands in for physics: pace it like the loop when permitted (quietly otherwise)
+        let mut setup = crate::clock::RtSetup::default();
+        crate::clock::request_fifo(70, &mut setup);
         loop {
             if stop.load(Ordering::Relaxed) || crate::runner::StopSignals::requested() {
                 break;

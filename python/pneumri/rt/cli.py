@@ -141,7 +141,7 @@ def run(rig="desai2011", controller="smc1", profile="fig6", *, backend=None, add
     rig = rig if isinstance(rig, Rig) else load_rig(rig)
     ctrl = load_controller(controller)
     prof = load_profile(profile) if not hasattr(profile, "_profile") else profile
-    chosen = backend or rig["hardware.backend"] if _has(rig, "hardware.backend") else backend
+    chosen = backend or (rig["hardware.backend"] if _has(rig, "hardware.backend") else "mock")
     proc = None
     if chosen == "virtual" and address is None:
         proc, address, rig_path = start_virtual_rig(rig, list(faults))
@@ -171,7 +171,7 @@ def cmd_run(args) -> int:
     if args.address and args.fault:
         raise InputError("--fault: with --address the rig is not started here; pass --fault to `pneumri virtual-rig`")
     try:
-        report = run(rig, args.controller if not args.controller_overrides else _ctrl(args), args.profile if args.profile == "fig6" or not args.hold_s else _profile(args),
+        report = run(rig, args.controller if not args.controller_overrides else _ctrl(args), _profile(args),
                      backend=args.backend, address=args.address, log=args.log, duration_s=args.duration_s,
                      faults=args.fault, status=not args.no_status and not args.json)
     except RuntimeError as exc:
