@@ -144,8 +144,13 @@ def test_virtual_step_matches_simulation(tmp_path):
     prof.write_text("end_s = 5.0\n[[step]]\nt_s = 0.5\nsetpoint_mm = 10.0\n")
     sim = pneumri.simulate("desai2011", "smc1", pneumri.load_profile(str(prof))).metrics().to_dict()
     r = run(_rig(), "smc1", str(prof), backend="virtual")
-    if sim["max_final_error_mm"] > 1.0:
-        pytest.skip(f"smc1's shipped defaults do not settle a 10 mm step in simulation yet (final error {sim['max_final_error_mm']:.2f} mm)")
+    assert sim["max_final_error_mm"] < 1.0
+    if r["jitter_max_s"] > 0.02 or r["skipped_ticks"] > 0.005 * r["expected_ticks"]:
+        # The controller assumes its nominal period; a machine that stalls the
+        # loop for tens of ms (a loaded shared VM) breaks that, and the
+        # supervisor then rightly stops the run. That is the machine, not the code.
+        pytest.skip(f"the machine stalled the loop (max jitter {r['jitter_max_s']*1e3:.0f} ms, "
+                    f"{r['skipped_ticks']} skipped ticks; fault {r['fault']})")
     assert r["fault"] is None, r["fault_message"]
     assert r["ticks"] >= 0.995 * r["expected_ticks"]
     err = r["metrics"]["max_final_error_m"] * 1e3

@@ -169,9 +169,9 @@ class PythonPid:
 
 def test_a_python_controller_gives_the_same_trace_as_the_same_law_in_rust():
     rig = pneumri.load_rig("desai2011")
-    cfg = pneumri.load_controller("pid")
+    # the PID law with the filtered-difference velocity estimate (observer off)
+    cfg = pneumri.load_controller("pid", {"velocity_observer_hz": 0.0, "velocity_horizon_s": 0.0})
     params = cfg.params
-    assert params.get("velocity_estimator", "filtered_difference") == "filtered_difference"
     rust = pneumri.simulate(rig, cfg, "fig6")
     py = pneumri.simulate(rig, PythonPid(rig, params), "fig6")
     for k in ["position", "command", "p1", "p2", "velocity"]:
