@@ -136,14 +136,16 @@ def main() -> None:
     args = ap.parse_args()
     print(f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} cores, Python {platform.python_version()}")
     rig = pneumri.load_rig("desai2011")
-    ctl = pneumri.load_controller("smc1").params
+    # SMC I with the filtered-difference velocity estimate, which the plain loop reproduces
+    cfg = pneumri.load_controller("smc1", {"velocity_observer_hz": 0.0, "velocity_horizon_s": 0.0})
+    ctl = cfg.params
     t0 = time.perf_counter()
     x_py = plain_python_fig6(rig, ctl)
     t_py = time.perf_counter() - t0
     best = math.inf
     for _ in range(5):
         t0 = time.perf_counter()
-        trace = pneumri.simulate(rig, "smc1", "fig6")
+        trace = pneumri.simulate(rig, cfg, "fig6")
         best = min(best, time.perf_counter() - t0)
     same = np.max(np.abs(trace["position"] - x_py))
     print(f"fig6 + SMC I, 67 s simulated at 10 kHz substeps")
