@@ -34,6 +34,16 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, help="output directory")
     p.set_defaults(func=cmd_compare)
 
+    p = sub.add_parser("sweep", help="robustness: controller defaults on rigs with mass, delay and friction perturbed")
+    _add_rig_args(p)
+    _add_profile_args(p)
+    p.add_argument("--controllers", default="smc1,smc2,smc3", help="comma-separated controllers (default smc1,smc2,smc3)")
+    p.add_argument("--spread", type=float, default=0.4, help="perturbation range: factors in [1 - spread, 1 + spread] (default 0.4)")
+    p.add_argument("--random", type=int, default=12, help="random interior points besides the nominal rig and the 8 corners (default 12)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, help="output directory (sweep.csv, sweep.md)")
+    p.set_defaults(func=cmd_sweep)
+
     p = sub.add_parser("step-response", help="model step responses of the valve and line (Fig. 2)")
     _add_rig_args(p)
     p.add_argument("--component", choices=["valve", "line", "valve+line"], default="valve+line")
@@ -179,6 +189,47 @@ def cmd_compare(args) -> int:
     for claim, ok, measured in checks:
         print(f"{'PASS' if ok else 'FAIL'}: {claim} ({measured})")
     print(f"-> {args.out}/compare.png, metrics.md, metrics.csv, steps.csv")
+    return 0
+
+
+def cmd_sweep(args) -> int:
+    import pandas as pd
+    from tqdm import tqdm
+
+    from pneumri._output import atomic_output_dir
+    from pneumri.controllers import load_controller
+    from pneumri.profiles import load_profile
+    from pneumri.rig import load_rig
+    from pneumri.sweep import run_sweep
+
+    rig = load_rig(args.rig, args.overrides)
+    profile = load_profile(args.profile, args.hold_s)
+    names = [n.strip() for n in args.controllers.split(",") if n.strip()]
+    for n in names:
+        load_controller(n)  # fail on a bad name before any work
+    frames = []
+    for n in tqdm(names, desc="sweeping", unit="controller", disable=None):
+        df = run_sweep(rig, n, profile, args.spread, args.random, args.seed)
+        df.insert(0, "controller", n)
+        frames.append(df)
+    table = pd.concat(frames, ignore_index=True)
+    lines = [f"# Robustness sweep on `{rig.name}`, profile `{profile.name}`, factors in [{1 - args.spread:g}, {1 + args.spread:g}]", "",
+             "The controller is built for the nominal rig; mass, line delay and friction (eq. 9, all terms) are scaled.", "",
+             "| controller | nominal within 1 mm | corners within 1 mm | random within 1 mm | all steps at rest (all cases) |",
+             "|---|---|---|---|---|"]
+    for n, g in table.groupby("controller", sort=False):
+        def frac(kind):
+            sel = g[g["case"] == kind]
+            return f"{int(sel['within_1mm'].sum())}/{len(sel)}" if len(sel) else "-"
+        lines.append(f"| {n} | {frac('nominal')} | {frac('corner')} | {frac('random')} | {int(g['all_settled'].sum())}/{len(g)} |")
+    with atomic_output_dir(args.out) as out:
+        table.to_csv(out / "sweep.csv", index=False, float_format="%.4f")
+        cols = list(table.columns)
+        rows = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+        rows += ["| " + " | ".join(f"{v:.3f}" if isinstance(v, float) else str(v) for v in r) + " |" for r in table.itertuples(index=False)]
+        (out / "sweep.md").write_text("\n".join(lines + ["", "## Cases", ""] + rows) + "\n")
+    print("\n".join(lines[4:]))
+    print(f"-> {args.out}/sweep.csv, sweep.md")
     return 0
 
 

@@ -239,6 +239,25 @@ pub fn simulate_batch(
         .collect()
 }
 
+/// Simulates one controller, built for the rig `known`, on each of `plants`
+/// (perturbed rigs the controller does not know), in parallel on all cores:
+/// the robustness question for a real rig whose parameters are uncertain.
+pub fn simulate_batch_known(
+    plants: &[Rig],
+    known: &Rig,
+    cfg: &ControllerConfig,
+    profile: &Profile,
+    record: bool,
+) -> Vec<Result<RunResult>> {
+    plants
+        .par_iter()
+        .map(|plant| {
+            let mut c = cfg.build(known);
+            simulate_with(plant, c.as_mut(), profile, None, record)
+        })
+        .collect()
+}
+
 /// Which part of the pressure chain a step response is taken of.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Component {

@@ -342,6 +342,24 @@ fn simulate_batch<'py>(
     results.into_iter().map(|r| result_dict(py, &r.py()?)).collect()
 }
 
+/// Simulates `controller`, built for the rig `known`, on each rig of `plants`
+/// (perturbations it does not know), on all cores. Returns result dicts.
+#[pyfunction]
+#[pyo3(signature = (plants, known, controller, profile, record=false))]
+fn simulate_batch_known<'py>(
+    py: Python<'py>,
+    plants: Vec<PyRef<'py, PyRig>>,
+    known: &PyRig,
+    controller: &PyControllerConfig,
+    profile: &PyProfile,
+    record: bool,
+) -> PyResult<Vec<Bound<'py, PyDict>>> {
+    let rigs: Vec<Rig> = plants.iter().map(|r| r.inner.clone()).collect();
+    let (known, cfg, profile) = (&known.inner, &controller.inner, &profile.inner);
+    let results = py.detach(|| sim::simulate_batch_known(&rigs, known, cfg, profile, record));
+    results.into_iter().map(|r| result_dict(py, &r.py()?)).collect()
+}
+
 /// Unit-step response of "valve", "line" or "valve+line": (t, response) arrays.
 #[pyfunction]
 fn step_response<'py>(
@@ -370,6 +388,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyMeasurement>()?;
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
     m.add_function(wrap_pyfunction!(simulate_batch, m)?)?;
+    m.add_function(wrap_pyfunction!(simulate_batch_known, m)?)?;
     m.add_function(wrap_pyfunction!(step_response, m)?)?;
     m.add("SIGNALS", SIGNALS.to_vec())?;
     Ok(())
