@@ -273,7 +273,7 @@ impl Plant {
         // Tolerance so that a change due exactly at t1 is not left for a
         // zero-length interval in the next substep.
         let tol = 1e-9 * h;
-        let (volumes, rates) = self.chamber_volumes(s.piston.x_m, s.piston.v_m_s);
+        let (x, v) = (s.piston.x_m, s.piston.v_m_s);
         for (i, ch) in s.channels.iter_mut().enumerate() {
             match &mut ch.dynamics {
                 ChannelDynamics::Foptd { delay, lags } if delay.next_before(t1 + tol).is_none() => {
@@ -292,6 +292,7 @@ impl Plant {
                     self.cascade.advance(delay.current, lags, t1 - t);
                 }
                 ChannelDynamics::Distributed { w_valve, line } => {
+                    let (volumes, rates) = self.chamber_volumes(x, v);
                     let inlet = self.cascade.valve.output(ch.command_pa, *w_valve) + self.atmospheric_pa;
                     line.step(h, inlet, volumes[i], rates[i]);
                     advance_lead_lag(&self.cascade.valve, ch.command_pa, w_valve, h);
