@@ -182,23 +182,36 @@ impl Plant {
         )
     }
 
-    /// The state at t = 0: at rest at the initial position, both chambers and
-    /// valves settled at the nominal pressure.
+    /// The chamber pressures that hold the piston at rest against the rod bias:
+    /// P1 = Pn − u_b, P2 = Pn + u_b with u_b = Pn·A_r/(A1 + A2), gauge [Pa].
+    pub fn balanced_pressures(&self) -> [f64; 2] {
+        let area = self.cap_area_m2 + self.rod_side_area_m2;
+        let u_b = self.nominal_pa * (self.cap_area_m2 - self.rod_side_area_m2) / area;
+        [self.nominal_pa - u_b, self.nominal_pa + u_b]
+    }
+
+    /// The state at t = 0: at rest at the initial position, the valves and
+    /// chambers settled at the pressures that balance the rod bias
+    /// (`balanced_pressures`): the rig has been holding its position before the
+    /// run starts, as it does when a controller is switched on with no error.
+    /// (Starting at the nominal pressure instead would push the slider with the
+    /// uncompensated 5.5 N rod force for the first line delay.)
     pub fn initial_state(&self) -> PlantState {
         // Pending delayed changes: one per control tick within the delay, plus margin.
         let capacity = (self.delay_s / self.period_s).ceil() as usize + 4;
         let (volumes, _) = self.chamber_volumes(self.initial_position_m, 0.0);
+        let pressures = self.balanced_pressures();
         let channel = |i: usize| Channel {
-            command_pa: self.nominal_pa,
+            command_pa: pressures[i],
             dynamics: match self.line_model {
                 LineModel::Foptd => ChannelDynamics::Foptd {
-                    delay: HeldDelay::new(capacity, self.nominal_pa),
-                    lags: Cascade::steady(self.nominal_pa),
+                    delay: HeldDelay::new(capacity, pressures[i]),
+                    lags: Cascade::steady(pressures[i]),
                 },
                 LineModel::Distributed => ChannelDynamics::Distributed {
-                    w_valve: self.nominal_pa,
+                    w_valve: pressures[i],
                     line: Box::new(
-                        DistributedLine::new(&self.line_params, self.nominal_pa + self.atmospheric_pa, volumes[i])
+                        DistributedLine::new(&self.line_params, pressures[i] + self.atmospheric_pa, volumes[i])
                             .expect("line parameters were validated with the rig"),
                     ),
                 },

@@ -74,6 +74,19 @@ fn without_friction_the_piston_is_a_double_integrator_with_the_area_force() {
 }
 
 #[test]
+fn the_run_starts_at_rest_in_equilibrium() {
+    // balanced pressures: P1 A1 − P2 A2 = 0, so nothing moves until a controller asks
+    let r = rig(&[("piston.initial_position_m", "0.0762")]);
+    let plant = Plant::new(&r).unwrap();
+    let mut s = plant.initial_state();
+    assert!(plant.applied_force(&s).abs() < 1e-9);
+    for _ in 0..10_000 {
+        plant.step(&mut s);
+    }
+    assert_eq!(s.piston.x_m, 0.0762);
+}
+
+#[test]
 fn piston_sticks_below_static_friction_and_breaks_away_above() {
     let r = rig(&[("piston.initial_position_m", "0.0254")]); // position factor 1.0 → static 1.6 N
     let plant = Plant::new(&r).unwrap();
@@ -219,6 +232,9 @@ fn a_command_reaches_the_chamber_after_the_line_delay_and_follows_eqs_1_and_5() 
     while s.substep < n_cmd {
         plant.step(&mut s);
     }
+    // the run starts with the chambers holding the balanced pressures
+    let [b1, b2] = plant.balanced_pressures();
+    assert_eq!(plant.chamber_pressures(&s), (b1, b2));
     plant.set_commands(&mut s, pn + 10_000.0, pn - 10_000.0);
     // unit-step response of eq. (1) then eq. (5) by partial fractions, delayed by τ
     let h = |x: f64| (0.8 * x + 50.0) * (0.25 * x + 32.0);
@@ -231,7 +247,7 @@ fn a_command_reaches_the_chamber_after_the_line_delay_and_follows_eqs_1_and_5() 
         }
         let (p1, p2) = plant.chamber_pressures(&s);
         let expect = if tau < 0.0 { 0.0 } else { a + b * (-50.0 * tau).exp() + c * (-32.0 * tau).exp() };
-        assert!((p1 - pn - 10_000.0 * expect).abs() < 1e-6, "t = {}: {}", s.t_s, p1 - pn);
-        assert!((p2 - pn + 10_000.0 * expect).abs() < 1e-6);
+        assert!((p1 - b1 - (pn + 10_000.0 - b1) * expect).abs() < 1e-6, "t = {}: {}", s.t_s, p1 - b1);
+        assert!((p2 - b2 - (pn - 10_000.0 - b2) * expect).abs() < 1e-6);
     }
 }
