@@ -14,7 +14,7 @@ def _add_rig_args(p: argparse.ArgumentParser) -> None:
 
 
 def _add_profile_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--profile", default="fig6", help="fig6, or a profile file: CSV (t_s,setpoint_mm) or TOML")
+    p.add_argument("--profile", default="fig6", help="fig6, insertion, or a profile file: CSV (t_s,setpoint_mm) or TOML")
     p.add_argument("--hold-s", type=float, default=10.0, help="for a CSV profile: hold after the last row [s] (default 10)")
 
 
@@ -24,7 +24,9 @@ def register(sub) -> None:
     p.add_argument("--controller", default="smc1", help="smc1, smc2, smc3, pid, or a controller TOML file")
     p.add_argument("--controller-set", dest="controller_overrides", action="append", default=[], metavar="KEY=VALUE", help="override a controller parameter (repeatable)")
     _add_profile_args(p)
-    p.add_argument("--out", required=True, help="output directory (metrics.json, trace.csv, plot.png)")
+    p.add_argument("--tissue", choices=["auto", "on", "off"], default="auto", help="the rig's [tissue] phantom in front of the needle: auto = on for --profile insertion (default)")
+    p.add_argument("--no-hysteresis-compensation", dest="compensate_hysteresis", action="store_false", help="give the controller the raw force-sensor reading instead of the one compensated with the exact hysteresis inverse")
+    p.add_argument("--out", required=True, help="output directory (metrics.json, trace.csv, plot.png; with tissue also insertion.png, trace_no_ff.csv)")
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("compare", help="SMC I, II, III and PID side by side against the paper's claims")
@@ -77,18 +79,57 @@ def cmd_simulate(args) -> int:
     from pneumri.rig import load_rig
     from pneumri.simulation import simulate
 
+    from pneumri.simulation import tissue_active
+
     rig = load_rig(args.rig, args.overrides)
     profile = load_profile(args.profile, args.hold_s)
     controller = load_controller(args.controller, args.controller_overrides)
-    trace = simulate(rig, controller, profile)
+    tissue = {"auto": None, "on": True, "off": False}[args.tissue]
+    with_tissue = tissue_active(profile, tissue)
+    trace = simulate(rig, controller, profile, tissue=with_tissue, compensate_hysteresis=args.compensate_hysteresis)
+    extra: dict = {}
+    insertion = None
+    if with_tissue:
+        insertion = _insertion_runs(rig, controller, profile, trace, args.compensate_hysteresis)
+        extra = {"tissue": True, "hysteresis_compensation": args.compensate_hysteresis, **insertion["metrics"]}
     with atomic_output_dir(args.out) as out:
-        doc = _write_run(out, trace, {})
+        doc = _write_run(out, trace, extra)
         (out / "rig.toml").write_text(rig.to_toml())
         (out / "controller.toml").write_text(controller.to_toml())
         trace.plot(out / "plot.png", title=f"{controller.kind.upper()} on {rig.name}, profile {profile.name}")
+        if insertion is not None:
+            from pneumri.plots import plot_insertion
+
+            insertion["other"].to_csv(out / insertion["other_csv"])
+            plot_insertion(insertion["ff"], insertion["no_ff"], insertion["compensated"], out / "insertion.png",
+                           window=insertion["metrics"]["insertion_window_s"], title=f"{controller.kind.upper()} on {rig.name}, profile {profile.name}")
     print(f"{controller.kind} on {rig.name}, {profile.name}: max final error {doc['max_final_error_mm']:.3f} mm, "
           f"max p2p {_fmt(doc['max_p2p_oscillation_mm'])} mm, {trace.simulated_time_s:.1f} s simulated in {trace.wall_time_s:.3f} s -> {args.out}")
+    if insertion is not None:
+        m = insertion["metrics"]
+        print(f"needle insertion: force RMS error raw {m['force_rms_error_raw_n']:.4f} N, compensated {m['force_rms_error_compensated_n']:.4f} N; "
+              f"position RMS error with force feed-forward {m['position_rms_error_ff_mm']:.3f} mm, without {m['position_rms_error_no_ff_mm']:.3f} mm -> insertion.png")
     return 0
+
+
+def _insertion_runs(rig, controller, profile, trace, compensate_hysteresis: bool) -> dict:
+    """The companion run with the opposite force feed-forward setting and the insertion metrics."""
+    from pneumri.insertion import compensated_force, insertion_metrics
+    from pneumri.simulation import simulate
+
+    ff_on = bool(controller.params.get("force_feedforward", True))
+    other_cfg = controller.with_overrides({"force_feedforward": not ff_on})
+    other = simulate(rig, other_cfg, profile, tissue=True, compensate_hysteresis=compensate_hysteresis)
+    ff, no_ff = (trace, other) if ff_on else (other, trace)
+    compensated = compensated_force(ff, rig, compensate_hysteresis)
+    return {
+        "ff": ff,
+        "no_ff": no_ff,
+        "other": other,
+        "other_csv": "trace_no_ff.csv" if ff_on else "trace_ff.csv",
+        "compensated": compensated,
+        "metrics": insertion_metrics(ff, no_ff, compensated),
+    }
 
 
 def _fmt(x) -> str:

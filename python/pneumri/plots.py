@@ -83,3 +83,43 @@ def plot_step_responses(curves: Sequence[tuple[str, np.ndarray, np.ndarray]], pa
         fig.savefig(path, dpi=110)
         plt.close(fig)
     return fig
+
+
+def plot_insertion(trace_ff, trace_no_ff, compensated, path=None, *, window=None, title: str = "needle insertion"):
+    """A needle insertion (like Fig. 8(f), (h)): (a) the needle force against
+    time — true, raw sensor reading and hysteresis-compensated reading; (b)
+    position tracking with and without force feed-forward; (c) the sensor's
+    force error, raw and compensated. `window` (t0, t1) shades the insertion."""
+    plt = _pyplot()
+    t = trace_ff["t"]
+    true = trace_ff["force_external"]
+    raw = trace_ff["force_raw"]
+    fig, axes = plt.subplots(3, 1, figsize=(9, 9.5), sharex=True)
+    ax = axes[0]
+    ax.plot(t, raw, color="C1", lw=0.8, alpha=0.8, label="sensor, raw")
+    ax.plot(t, compensated, color="C2", lw=0.8, alpha=0.9, label="sensor, compensated")
+    ax.plot(t, true, color="k", lw=1.2, label="true")
+    ax.set_ylabel("needle force F_L along +x [N]")
+    ax.set_title(f"(a) {title}: force (tissue resisting insertion is negative)")
+    ax = axes[1]
+    ax.plot(t, trace_ff["setpoint"] * 1e3, color="0.4", lw=1.0, ls="--", label="setpoint")
+    ax.plot(t, trace_ff["position"] * 1e3, color="C0", lw=1.0, label="with force feed-forward")
+    ax.plot(t, trace_no_ff["position"] * 1e3, color="C3", lw=1.0, alpha=0.8, label="without")
+    ax.set_ylabel("position [mm]")
+    ax.set_title("(b) position tracking")
+    ax = axes[2]
+    ax.plot(t, raw - true, color="C1", lw=0.8, label="raw − true")
+    ax.plot(t, compensated - true, color="C2", lw=0.8, label="compensated − true")
+    ax.set_ylabel("force error [N]")
+    ax.set_xlabel("time [s]")
+    ax.set_title("(c) sensor error, with and without hysteresis compensation")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+        if window is not None:
+            ax.axvspan(window[0], window[1], color="0.9", zorder=0)
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+    return fig

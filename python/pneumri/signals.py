@@ -42,6 +42,7 @@ SIGNALS: tuple[Signal, ...] = (
     Signal("friction", "N", "friction_n", 1.0, "friction [N]"),
     Signal("force_external", "N", "force_external_n", 1.0, "external force [N]"),
     Signal("force_measured", "N", "force_measured_n", 1.0, "measured force [N]"),
+    Signal("force_raw", "N", "force_raw_n", 1.0, "force sensor reading, uncompensated [N]"),
 )
 
 BY_NAME: dict[str, Signal] = {s.name: s for s in SIGNALS}

@@ -24,7 +24,20 @@ def _controller(controller: Any) -> tuple[Any, str]:
     raise InputError(f"controller: got {controller!r}; allowed: a built-in name, a controller file, or an object with update(t_s, measurement)")
 
 
-def simulate(rig: Rig | str = "desai2011", controller: Any = "smc1", profile: Profile | str = "fig6") -> Trace:
+#: profiles that place the rig's phantom in front of the needle when ``tissue=None``
+TISSUE_PROFILES = ("insertion",)
+
+
+def tissue_active(profile: Profile, tissue: bool | None) -> bool:
+    """Whether a run meets the phantom: `tissue`, or (None) whether the profile is a needle insertion."""
+    if tissue is None:
+        return profile.name in TISSUE_PROFILES
+    if not isinstance(tissue, bool):
+        raise InputError(f"tissue: got {tissue!r}; allowed: True, False or None (on for the insertion profile)")
+    return tissue
+
+
+def simulate(rig: Rig | str = "desai2011", controller: Any = "smc1", profile: Profile | str = "fig6", *, tissue: bool | None = None, compensate_hysteresis: bool = True) -> Trace:
     """Simulate a controller on a rig over a setpoint profile.
 
     Parameters
@@ -39,7 +52,19 @@ def simulate(rig: Rig | str = "desai2011", controller: Any = "smc1", profile: Pr
         ``position_m`` and ``external_force_n``. An optional ``reset()`` is
         called before the run.
     profile
-        A `Profile`, ``"fig6"`` or a profile file.
+        A `Profile`, ``"fig6"``, ``"insertion"`` or a profile file.
+    tissue
+        Put the rig's ``[tissue]`` phantom in front of the needle: the tissue
+        force acts on the piston and the ``[force_sensor]`` model reports it
+        to the controller (its feed-forward u0 uses it when the controller's
+        ``force_feedforward`` is true). ``None`` (default): on for the
+        ``insertion`` profile only.
+    compensate_hysteresis
+        With the phantom: give the controller the sensor reading compensated
+        with the exact inverse of the frame's hysteresis model (the paper's
+        approach), else the raw reading. The trace has both: ``force_raw``
+        (uncompensated) and ``force_measured`` (what the controller got), and
+        ``force_external`` is the true force.
 
     Returns
     -------
@@ -48,7 +73,8 @@ def simulate(rig: Rig | str = "desai2011", controller: Any = "smc1", profile: Pr
     Raises
     ------
     InputError
-        Any invalid input, before the run starts.
+        Any invalid input, before the run starts (including ``tissue=True`` on
+        a rig without a ``[tissue]`` section, and bad tissue or sensor values).
 
     Examples
     --------
@@ -62,7 +88,9 @@ def simulate(rig: Rig | str = "desai2011", controller: Any = "smc1", profile: Pr
     profile = profile if isinstance(profile, Profile) else load_profile(profile)
     core_controller, name = _controller(controller)
     t0 = time.perf_counter()
-    result = _core.simulate(rig._rig, core_controller, profile._profile)
+    if not isinstance(compensate_hysteresis, bool):
+        raise InputError(f"compensate_hysteresis: got {compensate_hysteresis!r}; allowed: True or False")
+    result = _core.simulate(rig._rig, core_controller, profile._profile, tissue_active(profile, tissue), compensate_hysteresis)
     wall = time.perf_counter() - t0
     metrics = Metrics.from_core(result["metrics"])
     return Trace(result["signals"], metrics, controller=name, rig=rig.name, profile=profile, simulated_time_s=result["simulated_s"], wall_time_s=wall)

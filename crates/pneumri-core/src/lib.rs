@@ -13,6 +13,7 @@ pub mod friction;
 pub mod hysteresis;
 pub mod line_distributed;
 pub mod metrics;
+pub mod needle;
 pub mod plant;
 pub mod pressure;
 pub mod profile;

@@ -72,6 +72,8 @@ pub struct Plant {
     pub command_path: CommandPath,
     /// initial position [m]
     pub initial_position_m: f64,
+    /// chamber pressures balancing the rod bias, gauge [Pa]
+    pub balanced_pa: [f64; 2],
     /// the line model
     pub line_model: LineModel,
     /// distributed model: parameters of each line
@@ -165,6 +167,7 @@ impl Plant {
             count_m: rig.encoder.count_m,
             command_path: CommandPath::from_rig(rig),
             initial_position_m: rig.piston.initial_position_m,
+            balanced_pa: rig.balanced_pressures_pa(),
             line_model: rig.line.model,
             line_params: rig.distributed_line_params(),
             atmospheric_pa: rig.supply.atmospheric_pa,
@@ -182,12 +185,10 @@ impl Plant {
         )
     }
 
-    /// The chamber pressures that hold the piston at rest against the rod bias:
-    /// P1 = Pn − u_b, P2 = Pn + u_b with u_b = Pn·A_r/(A1 + A2), gauge [Pa].
+    /// The chamber pressures that hold the piston at rest against the rod bias,
+    /// gauge [Pa] (`Rig::balanced_pressures_pa`).
     pub fn balanced_pressures(&self) -> [f64; 2] {
-        let area = self.cap_area_m2 + self.rod_side_area_m2;
-        let u_b = self.nominal_pa * (self.cap_area_m2 - self.rod_side_area_m2) / area;
-        [self.nominal_pa - u_b, self.nominal_pa + u_b]
+        self.balanced_pa
     }
 
     /// The state at t = 0: at rest at the initial position, the valves and

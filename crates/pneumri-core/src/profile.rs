@@ -1,6 +1,7 @@
 //! Setpoint profiles: a sequence of steps, each to a setpoint at a time.
 //!
-//! Built in: `fig6`, the paper's Fig. 6 protocol. Custom profiles come from a
+//! Built in: `fig6`, the paper's Fig. 6 protocol; `insertion`, a needle
+//! insertion through the phantom of Fig. 8 (see [`Profile::insertion`]). Custom profiles come from a
 //! CSV file (`t_s,setpoint_mm`, one row per step; the run ends at the last row's
 //! time plus a hold) or a TOML file (`end_s` and `[[step]]` tables with `t_s`
 //! and `setpoint_mm`). Setpoints are converted to metres on reading.
@@ -24,7 +25,7 @@ pub struct Profile {
 }
 
 /// Names of the built-in profiles.
-pub const BUILTIN_PROFILES: &[&str] = &["fig6"];
+pub const BUILTIN_PROFILES: &[&str] = &["fig6", "insertion"];
 
 impl Profile {
     /// The paper's Fig. 6 protocol: 0 → 25.4 → 50.8 → 76.2 → 101.6 → 50.8 mm, a
@@ -47,10 +48,33 @@ impl Profile {
         }
     }
 
+    /// A needle insertion through the phantom of Fig. 8 (surface 65 mm from the
+    /// start): a 55 mm approach at 1 s, then a staircase of 1 mm steps every
+    /// 0.5 s (2 mm/s on average) to 85 mm — contact at 65 mm, puncture a few mm
+    /// later, then cutting — a 5 s hold at 85 mm, the same staircase back out
+    /// to 55 mm, and back to 0 at 40 s; the run ends at 45 s.
+    pub fn insertion() -> Profile {
+        let mm = 1e-3;
+        let mut steps = vec![(1.0, 55.0 * mm)];
+        let mut t = 4.0;
+        for k in 56..=85 {
+            steps.push((t, k as f64 * mm));
+            t += 0.5;
+        }
+        t += 5.0 - 0.5;
+        for k in (55..=84).rev() {
+            steps.push((t, k as f64 * mm));
+            t += 0.5;
+        }
+        steps.push((40.0, 0.0));
+        Profile { name: "insertion".into(), initial_m: 0.0, steps, end_s: 45.0 }
+    }
+
     /// A built-in profile by name.
     pub fn builtin(name: &str) -> Option<Profile> {
         match name {
             "fig6" => Some(Profile::fig6()),
+            "insertion" => Some(Profile::insertion()),
             _ => None,
         }
     }
@@ -191,6 +215,20 @@ mod tests {
         assert!((p.setpoint_at(54.0) - 0.0518).abs() < 1e-15);
         assert_eq!(p.setpoint_at(60.0), 0.0);
         assert_eq!(p.segments().len(), 7);
+    }
+
+    #[test]
+    fn insertion_goes_through_the_phantom_and_back() {
+        let p = Profile::insertion();
+        assert_eq!(p.setpoint_at(0.5), 0.0);
+        assert!((p.setpoint_at(2.0) - 0.055).abs() < 1e-12);
+        let max = p.steps.iter().map(|s| s.1).fold(0.0, f64::max);
+        assert!((max - 0.085).abs() < 1e-12, "20 mm past the 65 mm surface");
+        assert!((p.setpoint_at(20.0) - 0.085).abs() < 1e-12 && (p.setpoint_at(23.0) - 0.085).abs() < 1e-12);
+        assert_eq!(p.setpoint_at(41.0), 0.0);
+        assert!(p.steps.windows(2).all(|w| w[1].0 > w[0].0));
+        assert!(p.steps.last().unwrap().0 < p.end_s);
+        p.check_within(0.1524).unwrap();
     }
 
     #[test]

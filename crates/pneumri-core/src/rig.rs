@@ -5,6 +5,10 @@
 //! changed. Unknown keys, wrong types and out-of-range values are rejected with
 //! the dotted key, the value and what is allowed.
 //!
+//! Optional sections: `[tissue]` (a phantom for needle insertion runs) and
+//! `[force_sensor]` (the needle force sensor), see `needle.rs`; a rig file
+//! without them still parses, and then has no phantom and an ideal sensor.
+//!
 //! Pressure convention: `supply.pressure_reference` says whether
 //! `supply.nominal_pa` is gauge or absolute. Inside the simulator chamber and
 //! valve pressures are gauge (the valve map is gauge); the distributed line
@@ -48,6 +52,12 @@ pub struct Rig {
     pub control: Control,
     pub simulation: Simulation,
     pub air: Air,
+    /// a phantom in front of the needle (needle insertion runs); none: no tissue
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tissue: Option<crate::needle::TissueParams>,
+    /// the needle force sensor (frame hysteresis, noise); none: an ideal sensor
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub force_sensor: Option<crate::needle::ForceSensorParams>,
     /// backend settings for the real-time runner; opaque to the core
     #[serde(default)]
     pub hardware: toml::Table,
@@ -387,6 +397,12 @@ impl Rig {
             params.validate()?;
             crate::line_distributed::check_time_step(&params, 1.0 / sub, self.valve.max_pressure_pa + self.supply.atmospheric_pa)?;
         }
+        if let Some(t) = &self.tissue {
+            t.validate(self)?;
+        }
+        if let Some(f) = &self.force_sensor {
+            f.validate()?;
+        }
         Ok(())
     }
 
@@ -412,6 +428,15 @@ impl Rig {
     /// (with gauge pressures the atmosphere cancels on the rod side).
     pub fn rod_bias_force_n(&self) -> f64 {
         self.nominal_gauge_pa() * self.rod_area_m2()
+    }
+
+    /// Chamber pressures (P1, P2) that hold the piston with zero net force at
+    /// the operating point: P1 = Pn − u_b, P2 = Pn + u_b, u_b = Pn·A_r/(A1 + A2)
+    /// (u′ = 0 in eq. 8), gauge [Pa].
+    pub fn balanced_pressures_pa(&self) -> [f64; 2] {
+        let u_b = self.rod_bias_force_n() / self.control_area_m2();
+        let pn = self.nominal_gauge_pa();
+        [pn - u_b, pn + u_b]
     }
 
     /// Plant substeps per control period.

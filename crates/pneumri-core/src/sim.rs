@@ -7,7 +7,8 @@
 //! for k in 0..K:                                  K = floor(end_s / T) + 1 ticks
 //!     x_meas  = counts(x(t_k)) · count_m          encoder sample at t_k
 //!     x_d     = profile.setpoint_at(t_k)
-//!     F_meas  = external force at t_k (NaN when there is none)
+//!     F_meas  = sensor reading of the external force at t_k (NaN when there is none);
+//!               the force itself is the one evaluated at the end of the last substep
 //!     u_k     = controller.update(t_k, x_d, x_meas, F_meas)
 //!     P1c,P2c = DAQ(Pn + u_k), DAQ(Pn − u_k)      valve range, 14-bit output code
 //!     record sample k (everything at t_k, and the command just computed)
@@ -66,6 +67,8 @@ pub struct Sample {
     pub force_external_n: f64,
     /// external force as measured and given to the controller [N]
     pub force_measured_n: f64,
+    /// the force sensor's reading before any compensation (NaN: no sensor) [N]
+    pub force_raw_n: f64,
 }
 
 /// Signal names and SI units of `Sample`, in field order. Traces, logs and
@@ -87,11 +90,12 @@ pub const SIGNALS: &[(&str, &str)] = &[
     ("friction", "N"),
     ("force_external", "N"),
     ("force_measured", "N"),
+    ("force_raw", "N"),
 ];
 
 impl Sample {
     /// The values in the order of `SIGNALS`.
-    pub fn values(&self) -> [f64; 16] {
+    pub fn values(&self) -> [f64; 17] {
         [
             self.t_s,
             self.setpoint_m,
@@ -109,6 +113,7 @@ impl Sample {
             self.friction_n,
             self.force_external_n,
             self.force_measured_n,
+            self.force_raw_n,
         ]
     }
 }
@@ -121,6 +126,11 @@ pub trait ExternalForce: Send {
     fn measure(&mut self, t_s: f64, true_force_n: f64) -> f64 {
         let _ = t_s;
         true_force_n
+    }
+    /// The sensor's reading before any compensation, at the last `measure` [N];
+    /// by default the value `measure` returned.
+    fn raw_reading(&self) -> f64 {
+        f64::NAN
     }
 }
 
@@ -193,9 +203,13 @@ fn tick(
     let counts = plant.encoder_counts(state);
     let position = counts as f64 * plant.count_m;
     let setpoint = profile.setpoint_at(t);
-    let force_measured = match external.as_mut() {
-        Some(ext) => ext.measure(t, state.external_force_n),
-        None => f64::NAN,
+    let (force_measured, force_raw) = match external.as_mut() {
+        Some(ext) => {
+            let measured = ext.measure(t, state.external_force_n);
+            let raw = ext.raw_reading();
+            (measured, if raw.is_nan() { measured } else { raw })
+        }
+        None => (f64::NAN, f64::NAN),
     };
     let m = Measurement { t_s: t, setpoint_m: setpoint, position_m: position, external_force_n: force_measured };
     let u = controller.update(&m);
@@ -219,6 +233,7 @@ fn tick(
         friction_n: state.piston.friction_n,
         force_external_n: state.external_force_n,
         force_measured_n: force_measured,
+        force_raw_n: force_raw,
     };
     plant.set_commands(state, p1c, p2c);
     sample

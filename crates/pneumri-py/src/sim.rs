@@ -6,6 +6,7 @@ use pyo3::types::{PyDict, PyList};
 
 use pneumri_core::controller::{Controller, ControllerConfig, Measurement};
 use pneumri_core::metrics::RunMetrics;
+use pneumri_core::needle::NeedleInsertion;
 use pneumri_core::sim::{self, Component, RunResult, SIGNALS};
 use pneumri_core::{Profile, Rig};
 
@@ -284,20 +285,27 @@ fn result_dict<'py>(py: Python<'py>, r: &RunResult) -> PyResult<Bound<'py, PyDic
 }
 
 /// Simulates `controller` (a ControllerConfig or a Python object with
-/// `update(t_s, measurement)`) on `rig` over `profile`.
+/// `update(t_s, measurement)`) on `rig` over `profile`; with `tissue`, the
+/// needle meets the rig's phantom and the force sensor reports the force
+/// (compensated with the exact hysteresis inverse when `compensate_hysteresis`).
 #[pyfunction]
+#[pyo3(signature = (rig, controller, profile, tissue=false, compensate_hysteresis=true))]
 fn simulate<'py>(
     py: Python<'py>,
     rig: &PyRig,
     controller: &Bound<'py, PyAny>,
     profile: &PyProfile,
+    tissue: bool,
+    compensate_hysteresis: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
+    let mut needle = if tissue { Some(NeedleInsertion::from_rig(&rig.inner, compensate_hysteresis).py()?) } else { None };
     let result = if let Ok(cfg) = controller.extract::<PyRef<PyControllerConfig>>() {
         let cfg = cfg.inner;
         let (rig, profile) = (&rig.inner, &profile.inner);
         py.detach(|| {
             let mut c = cfg.build(rig);
-            sim::simulate(rig, c.as_mut(), profile, None)
+            let external = needle.as_mut().map(|n| n as &mut dyn sim::ExternalForce);
+            sim::simulate(rig, c.as_mut(), profile, external)
         })
         .py()?
     } else {
@@ -308,7 +316,8 @@ fn simulate<'py>(
             )));
         }
         let mut c = PyController { obj: controller.clone().unbind(), error: None };
-        let r = sim::simulate(&rig.inner, &mut c, &profile.inner, None).py()?;
+        let external = needle.as_mut().map(|n| n as &mut dyn sim::ExternalForce);
+        let r = sim::simulate(&rig.inner, &mut c, &profile.inner, external).py()?;
         if let Some(e) = c.error.take() {
             return Err(e);
         }

@@ -8,6 +8,12 @@
 //! signatures). The encoder counter is `counter_bits` wide and wraps; each read
 //! is unwrapped against the previous one. Valve volts are converted to codes
 //! with the card's own range; chamber pressures are not measured on the rig.
+//! `configure` checks that the card's ranges and resolutions are the rig's
+//! `[daq]` (the command path quantizes with those), and a failed comedilib call
+//! in the loop is a `Status::Error`, which the supervisor turns into a
+//! `hardware_error` fault.
+//!
+//! Tested against a stand-in comedilib (tests/stand_in_comedi.c).
 
 use std::ffi::{c_char, c_double, c_int, c_uint, c_void, CStr, CString};
 
@@ -107,6 +113,7 @@ struct Chan {
 pub struct ComediHardware {
     settings: ComediSettings,
     counter_bits: u32,
+    daq: pneumri_core::rig::Daq,
     api: Option<Api>,
     dev: *mut c_void,
     valves: [Option<Chan>; 2],
@@ -120,7 +127,7 @@ unsafe impl Send for ComediHardware {}
 
 impl ComediHardware {
     pub fn new(settings: ComediSettings, rig: &Rig) -> Result<Self, RtError> {
-        Ok(ComediHardware { settings, counter_bits: rig.encoder.counter_bits, api: None, dev: std::ptr::null_mut(), valves: [None, None], force: None, counts: 0, first: true })
+        Ok(ComediHardware { settings, counter_bits: rig.encoder.counter_bits, daq: rig.daq.clone(), api: None, dev: std::ptr::null_mut(), valves: [None, None], force: None, counts: 0, first: true })
     }
 
     fn chan(&self, api: &Api, subdev: u32, chan: u32, range: u32, what: &str) -> Result<Chan, String> {
@@ -173,6 +180,21 @@ impl Hardware for ComediHardware {
         let v0 = self.chan(&api, s.ao_subdevice, s.valve_channels[0], s.ao_range, "valve 1 output")?;
         let v1 = self.chan(&api, s.ao_subdevice, s.valve_channels[1], s.ao_range, "valve 2 output")?;
         let f = self.chan(&api, s.ai_subdevice, s.force_channel, s.ai_range, "force input")?;
+        let d = &self.daq;
+        for (c, what, key, bits, lo, hi) in [
+            (&v0, "valve 1 output", "ao", d.ao_bits, d.ao_min_v, d.ao_max_v),
+            (&v1, "valve 2 output", "ao", d.ao_bits, d.ao_min_v, d.ao_max_v),
+            (&f, "force input", "ai", d.ai_bits, d.ai_min_v, d.ai_max_v),
+        ] {
+            let card_bits = 32 - c.maxdata.leading_zeros();
+            if card_bits != bits || c.phys.min != lo || c.phys.max != hi {
+                return Err(format!(
+                    "daq.{key}_bits/{key}_min_v/{key}_max_v: got {bits} bits over [{lo}, {hi}] V; allowed: the card's {what} \
+                     (subdevice {} channel {} range {}): {card_bits} bits (maxdata {:#x}) over [{}, {}] V",
+                    c.subdev, c.chan, c.range, c.maxdata, c.phys.min, c.phys.max
+                ));
+            }
+        }
         // SAFETY: dev is open.
         let cmax = unsafe { (api.get_maxdata)(self.dev, s.counter_subdevice, s.counter_channel) };
         if cmax == 0 {

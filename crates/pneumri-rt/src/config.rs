@@ -46,8 +46,12 @@ pub struct SafetySettings {
     pub soft_min_m: f64,
     /// highest allowed measured position [m] (default: stroke − 2 mm); NaN = stroke − 2 mm
     pub soft_max_m: f64,
-    /// largest allowed |velocity estimate| [m/s]
+    /// largest allowed |measured velocity| [m/s]: encoder travel over at least
+    /// `velocity_window_s` of measured time (not the controller's estimate,
+    /// which assumes the nominal period and spikes after a late tick)
     pub velocity_limit_m_s: f64,
+    /// the time span the measured velocity is taken over [s]
+    pub velocity_window_s: f64,
     /// largest plausible change of the encoder position in one tick [m]
     pub encoder_jump_m: f64,
     /// the encoder counts as frozen when it does not change for this long ... [s]
@@ -60,7 +64,7 @@ pub struct SafetySettings {
     pub max_consecutive_overruns: u32,
     /// no fresh reading for this long is a fault [s]
     pub comm_timeout_s: f64,
-    /// in the safe state, both chambers are held at nominal pressure this long before venting [s]
+    /// in the safe state the chambers hold the force-neutral operating point (the pressures balancing the rod bias) this long before venting [s]
     pub safe_hold_s: f64,
 }
 
@@ -70,6 +74,7 @@ impl Default for SafetySettings {
             soft_min_m: 0.0,
             soft_max_m: f64::NAN,
             velocity_limit_m_s: 1.5,
+            velocity_window_s: 0.01,
             encoder_jump_m: 0.005,
             frozen_time_s: 0.5,
             frozen_error_m: 0.002,
@@ -250,6 +255,7 @@ impl RtSettings {
         }
         for (name, v) in [
             ("safety.velocity_limit_m_s", s.velocity_limit_m_s),
+            ("safety.velocity_window_s", s.velocity_window_s),
             ("safety.encoder_jump_m", s.encoder_jump_m),
             ("safety.frozen_time_s", s.frozen_time_s),
             ("safety.frozen_error_m", s.frozen_error_m),

@@ -297,7 +297,11 @@ fn run_loop(
         let (_, v2, c2) = path.realise(p2);
         Commands { valve_pa: [c1, c2], valve_volts: [v1, v2] }
     };
-    let hold_cmd = realise(nominal, nominal);
+    // The safe state holds the operating point with zero net force: the
+    // chamber pressures that balance the rod bias (both at Pn would push the
+    // slider outwards with Pn·Ar = 5.5 N, more than its breakaway friction).
+    let [hold1, hold2] = rig.balanced_pressures_pa();
+    let hold_cmd = realise(hold1, hold2);
     let vent_cmd = realise(0.0, 0.0);
 
     let mut end = EndRecord { expected_ticks: expected, ..EndRecord::default() };
@@ -373,7 +377,17 @@ fn run_loop(
             SupervisorState::SafeHold => hold_cmd,
             SupervisorState::Vented => vent_cmd,
         };
-        let _write_status: Status = if state == SupervisorState::Ok { hw.write(t, measured_period, &cmd) } else { hw.write_safe(&cmd) };
+        let write_status: Status = if state == SupervisorState::Ok { hw.write(t, measured_period, &cmd) } else { hw.write_safe(&cmd) };
+        if let (Status::Error(why), None) = (write_status, fault) {
+            // the commands did not reach the valves: a fault like a failed read
+            let cause = if why == "comm_lost" { FaultCause::CommLost } else { FaultCause::HardwareError };
+            let f = sup.trip(cause, t, tick, f64::NAN, f64::NAN, why);
+            fault = Some(f);
+            hw.error(&hold_cmd);
+            if tx.push(LogItem::Fault(f)).is_err() {
+                end.dropped_records += 1;
+            }
+        }
         if state == SupervisorState::Vented {
             vented = true;
         }

@@ -2,7 +2,8 @@
 //!
 //! Each tick it checks the reading, the controller's output and the loop's
 //! timing; the first violation latches a fault. From then on the supervisor
-//! owns the valves: both chambers at nominal pressure for `safe_hold_s`, then
+//! owns the valves: the force-neutral operating point (chamber pressures that
+//! balance the rod bias, `Rig::balanced_pressures_pa`) for `safe_hold_s`, then
 //! vented (0 Pa gauge). Only `reset` clears the latch. `check` neither
 //! allocates nor formats: a `FaultRecord` holds numbers and a static cause;
 //! the logger formats the message.
@@ -16,7 +17,7 @@ use crate::hardware::{Readings, Status};
 pub enum FaultCause {
     /// measured position outside [soft_min_m, soft_max_m]
     SoftLimit,
-    /// |velocity estimate| above velocity_limit_m_s
+    /// |measured velocity| (encoder travel over velocity_window_s of measured time) above velocity_limit_m_s
     VelocityLimit,
     /// encoder position changed by more than encoder_jump_m + velocity_limit_m_s × period in one tick
     EncoderJump,
@@ -108,7 +109,7 @@ impl FaultRecord {
 pub enum SupervisorState {
     /// running, the controller commands the valves
     Ok,
-    /// latched fault: chambers held at nominal pressure
+    /// latched fault: chambers held at the force-neutral operating point
     SafeHold,
     /// latched fault: valves vented
     Vented,
@@ -142,7 +143,7 @@ pub struct TickInput<'a> {
     pub position_m: f64,
     /// setpoint [m]
     pub setpoint_m: f64,
-    /// controller's velocity estimate [m/s]
+    /// controller's velocity estimate [m/s] (logged; the limit is checked on the measured velocity)
     pub velocity_m_s: f64,
     /// controller output u [Pa]
     pub command_pa: f64,
@@ -154,6 +155,10 @@ pub struct TickInput<'a> {
     pub period_s: f64,
 }
 
+/// Fresh encoder readings kept for the measured velocity (a fixed ring: no
+/// allocation in the loop). At the 20 kHz rate limit 256 samples span 12.8 ms.
+const VELOCITY_HISTORY: usize = 256;
+
 /// The safety supervisor.
 #[derive(Debug, Clone)]
 pub struct Supervisor {
@@ -163,12 +168,56 @@ pub struct Supervisor {
     fault: Option<FaultRecord>,
     last_counts: Option<i64>,
     last_change_t: f64,
-    last_fresh_t: f64,
+    /// time of the first read of the current run of unanswered reads (NaN: the last read was fresh)
+    first_miss_t: f64,
+    /// (time [s], counts) of the last fresh readings, oldest overwritten
+    history: [(f64, i64); VELOCITY_HISTORY],
+    history_len: usize,
+    history_next: usize,
+    /// the last measured velocity [m/s] (NaN before two fresh readings)
+    measured_velocity_m_s: f64,
 }
 
 impl Supervisor {
     pub fn new(settings: SafetySettings, count_m: f64) -> Self {
-        Supervisor { settings, count_m, fault: None, last_counts: None, last_change_t: 0.0, last_fresh_t: 0.0 }
+        Supervisor {
+            settings,
+            count_m,
+            fault: None,
+            last_counts: None,
+            last_change_t: 0.0,
+            first_miss_t: f64::NAN,
+            history: [(0.0, 0); VELOCITY_HISTORY],
+            history_len: 0,
+            history_next: 0,
+            measured_velocity_m_s: f64::NAN,
+        }
+    }
+
+    /// The velocity the limit is checked on: encoder travel over the measured
+    /// time since the newest fresh reading at least `velocity_window_s` old
+    /// (or the oldest kept) [m/s]. Taken over measured time, a late tick sees
+    /// more travel over a longer time, not a spike.
+    pub fn measured_velocity(&self) -> f64 {
+        self.measured_velocity_m_s
+    }
+
+    fn record_fresh(&mut self, t_s: f64, counts: i64) {
+        self.history[self.history_next] = (t_s, counts);
+        self.history_next = (self.history_next + 1) % VELOCITY_HISTORY;
+        self.history_len = (self.history_len + 1).min(VELOCITY_HISTORY);
+        let mut base = None;
+        for k in 1..self.history_len {
+            let (t, c) = self.history[(self.history_next + VELOCITY_HISTORY - 1 - k) % VELOCITY_HISTORY];
+            base = Some((t, c));
+            if t_s - t >= self.settings.velocity_window_s {
+                break;
+            }
+        }
+        self.measured_velocity_m_s = match base {
+            Some((t, c)) if t_s > t => (counts - c) as f64 * self.count_m / (t_s - t),
+            _ => f64::NAN,
+        };
     }
 
     /// The latched fault, if any.
@@ -181,7 +230,10 @@ impl Supervisor {
         self.fault = None;
         self.last_counts = None;
         self.last_change_t = 0.0;
-        self.last_fresh_t = 0.0;
+        self.first_miss_t = f64::NAN;
+        self.history_len = 0;
+        self.history_next = 0;
+        self.measured_velocity_m_s = f64::NAN;
     }
 
     /// Starts supervising at time `t_s` (the first tick).
@@ -190,7 +242,7 @@ impl Supervisor {
             return Err(f);
         }
         self.last_change_t = t_s;
-        self.last_fresh_t = t_s;
+        self.first_miss_t = f64::NAN;
         Ok(())
     }
 
@@ -208,11 +260,16 @@ impl Supervisor {
         if self.fault.is_some() {
             return None;
         }
-        let s = &self.settings;
+        let s = self.settings.clone();
         match i.status {
-            Status::Ok => self.last_fresh_t = i.t_s,
+            Status::Ok => self.first_miss_t = f64::NAN,
             Status::NoData => {
-                let age = i.t_s - self.last_fresh_t;
+                // silence counts from the first read that went unanswered: a loop
+                // that was itself late did not ask in between
+                if self.first_miss_t.is_nan() {
+                    self.first_miss_t = i.t_s;
+                }
+                let age = i.t_s - self.first_miss_t;
                 if age > s.comm_timeout_s {
                     return Some(self.trip(FaultCause::CommTimeout, i.t_s, i.tick, age, s.comm_timeout_s, "read"));
                 }
@@ -251,6 +308,13 @@ impl Supervisor {
         if i.status == Status::Ok || self.last_counts.is_none() {
             self.last_counts = Some(r.counts);
         }
+        if i.status == Status::Ok {
+            self.record_fresh(i.t_s, r.counts);
+            let (v, limit) = (self.measured_velocity_m_s, self.settings.velocity_limit_m_s);
+            if v.abs() > limit {
+                return Some(self.trip(FaultCause::VelocityLimit, i.t_s, i.tick, v, limit, "piston/position"));
+            }
+        }
         if i.position_m < s.soft_min_m {
             return Some(self.trip(FaultCause::SoftLimit, i.t_s, i.tick, i.position_m, s.soft_min_m, "piston/position"));
         }
@@ -268,9 +332,6 @@ impl Supervisor {
         let s = &self.settings;
         if !i.command_pa.is_finite() {
             return Some(self.trip(FaultCause::NonFiniteReading, i.t_s, i.tick, i.command_pa, f64::NAN, "controller output"));
-        }
-        if i.velocity_m_s.is_finite() && i.velocity_m_s.abs() > s.velocity_limit_m_s {
-            return Some(self.trip(FaultCause::VelocityLimit, i.t_s, i.tick, i.velocity_m_s, s.velocity_limit_m_s, "velocity estimate"));
         }
         let error = (i.position_m - i.setpoint_m).abs();
         let still = i.t_s - self.last_change_t;
@@ -353,27 +414,68 @@ mod tests {
         let r = Readings { force_volts: 12.0, ..Readings::default() };
         assert_eq!(s.check_reading(&input(0.0, &r, 0.0, 0.0, 0.0)).unwrap().cause, FaultCause::ReadingOutOfRange);
 
-        // velocity limit
+        // velocity limit: the encoder moving at 2 m/s (4 mm a tick, within the jump allowance)
         let mut s = sup();
+        let mut tripped = None;
+        for k in 0..20 {
+            let x = 0.01 + 2.0 * 0.002 * k as f64;
+            let r = Readings { counts: counts(x), ..Readings::default() };
+            if let Some(f) = s.check_reading(&input(k as f64 * 0.002, &r, x, x, 0.0)) {
+                tripped = Some((k, f));
+                break;
+            }
+        }
+        let (k, f) = tripped.expect("2 m/s trips the 1.5 m/s limit");
+        assert_eq!(f.cause, FaultCause::VelocityLimit);
+        assert!(k <= 2 && (f.value - 2.0).abs() < 0.01, "tick {k}: {} m/s", f.value);
         let r = Readings::default();
-        let mut i = input(0.0, &r, 0.0, 0.0, 0.0);
-        i.velocity_m_s = 2.0;
-        assert_eq!(s.check_command(&i).unwrap().cause, FaultCause::VelocityLimit);
 
         // overruns, comm timeout, comm lost
         let mut s = sup();
         let mut i = input(0.0, &r, 0.0, 0.0, 0.0);
         i.consecutive_overruns = 50;
         assert_eq!(s.check_reading(&i).unwrap().cause, FaultCause::Overruns);
+        // unanswered reads every tick from 0.1 s: a fault once they span 20 ms,
+        // counted from the first unanswered read, not from a late loop's last reading
         let mut s = sup();
         s.start(0.0).unwrap();
-        let mut i = input(0.03, &r, 0.0, 0.0, 0.0);
-        i.status = Status::NoData;
-        assert_eq!(s.check_reading(&i).unwrap().cause, FaultCause::CommTimeout);
+        assert!(s.check_reading(&input(0.0, &r, 0.0, 0.0, 0.0)).is_none());
+        let mut tripped = None;
+        for k in 0..20 {
+            let mut i = input(0.1 + 0.002 * k as f64, &r, 0.0, 0.0, 0.0);
+            i.status = Status::NoData;
+            if let Some(f) = s.check_reading(&i) {
+                tripped = Some(f);
+                break;
+            }
+        }
+        let f = tripped.expect("comm timeout");
+        assert_eq!(f.cause, FaultCause::CommTimeout);
+        assert!(f.t_s > 0.1199 && f.t_s < 0.1221, "{}", f.t_s);
         let mut s = sup();
         let mut i = input(0.0, &r, 0.0, 0.0, 0.0);
         i.status = Status::Error("comm_lost");
         assert_eq!(s.check_reading(&i).unwrap().cause, FaultCause::CommLost);
+    }
+
+    #[test]
+    fn a_late_tick_is_not_a_velocity_spike() {
+        // 0.2 m/s, then a 60 ms stall: the reading after it has moved 12 mm in
+        // one tick, over 60 ms of measured time, which is still 0.2 m/s
+        let mut s = sup();
+        let v = 0.2;
+        let mut t = 0.0;
+        for k in 0..40 {
+            t += if k == 30 { 0.060 } else { 0.002 };
+            let x = 0.01 + v * t;
+            let r = Readings { counts: counts(x), ..Readings::default() };
+            let mut i = input(t, &r, x, x, 0.0);
+            i.period_s = if k == 30 { 0.060 } else { 0.002 };
+            assert!(s.check_reading(&i).is_none(), "tick {k}: {:?}", s.fault());
+            if k > 5 {
+                assert!((s.measured_velocity() - v).abs() < 0.01, "tick {k}: {} m/s", s.measured_velocity());
+            }
+        }
     }
 
     #[test]

@@ -2,10 +2,13 @@
 //! the UDP protocol of `protocol` — and the `virtual` backend that talks to it.
 //!
 //! The rig is event-driven: on every datagram it first advances the plant by
-//! whole substeps up to the wall-clock time since the last RESET, then acts
-//! (sample for READ, new valve commands for WRITE). So a loop that reads,
-//! computes and writes once per period sees the plant the simulator would,
-//! with the real timing of the loop in between.
+//! whole control periods up to the wall-clock time since the first READ after
+//! the last RESET (rounded to the nearest period), then acts (sample for READ,
+//! new valve commands for WRITE). The plant clock starts with the loop's first
+//! tick, and a READ and the WRITE that follows it land on the same period, so a
+//! loop on time sees exactly the simulator's sampling (sample at t_k, command
+//! held from t_k); a late or stalled loop finds the plant advanced by the whole
+//! periods that really passed, under the command it last sent.
 
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -53,7 +56,8 @@ pub struct VirtualRig {
     valve: ValveMap,
     force: ForceSettings,
     counter_bits: u32,
-    start_ns: i64,
+    /// wall-clock time of the plant's t = 0: the first READ after a RESET (None before it)
+    start_ns: Option<i64>,
     planned: Vec<FaultPlan>,
     active: ActiveFaults,
     schedule: Vec<FaultPlan>,
@@ -77,7 +81,7 @@ impl VirtualRig {
             plant,
             state,
             socket,
-            start_ns: now_ns(),
+            start_ns: None,
             planned: Vec::new(),
             active: ActiveFaults::default(),
             schedule: Vec::new(),
@@ -97,15 +101,24 @@ impl VirtualRig {
 
     fn restart(&mut self) {
         self.state = self.plant.initial_state();
-        self.start_ns = now_ns();
+        self.start_ns = None;
         self.active = ActiveFaults::default();
         self.schedule = self.planned.clone();
         self.last_counts = self.plant.encoder_counts(&self.state);
     }
 
-    fn advance_to_now(&mut self) {
-        let elapsed = (now_ns() - self.start_ns) as f64 * 1e-9;
-        let target = (elapsed / self.plant.dt_s).floor() as u64;
+    /// Advances the plant to the wall-clock time in whole control periods;
+    /// `first_read` starts the plant clock if it is not running.
+    fn advance_to_now(&mut self, first_read: bool) {
+        let now = now_ns();
+        let start = match self.start_ns {
+            Some(s) => s,
+            None if first_read => *self.start_ns.insert(now),
+            None => now,
+        };
+        let elapsed = (now - start) as f64 * 1e-9;
+        let periods = (elapsed / self.plant.period_s).round().max(0.0) as u64;
+        let target = periods * self.plant.substeps as u64;
         while self.state.substep < target {
             self.plant.step(&mut self.state);
         }
@@ -192,7 +205,7 @@ impl VirtualRig {
             if req.kind == kind::RESET {
                 self.restart();
             } else {
-                self.advance_to_now();
+                self.advance_to_now(req.kind == kind::READ);
             }
             let reply = match req.kind {
                 kind::READ => {

@@ -35,6 +35,7 @@ def register(sub) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--address", default="127.0.0.1:47600", help="UDP address to listen on (port 0: pick a free one; default 127.0.0.1:47600)")
     p.add_argument("--fault", action="append", default=[], metavar="NAME@T_S[:PARAM]", help="inject a fault at plant time T_S of every run")
+    p.add_argument("--quiet", action="store_true", help="no 'stopped' line on stderr at the end (`pneumri run` starts its rig so)")
     p.set_defaults(func=cmd_virtual_rig)
 
     p = sub.add_parser("log", help="inspect a run log (MCAP)")
@@ -78,8 +79,21 @@ def cmd_virtual_rig(args) -> int:
     # the first line is machine-read by `pneumri run`
     print(f"virtual rig {rig.name} listening on {server.address}", flush=True)
     requests, plant_t = server.serve()
-    print(f"virtual rig stopped after {requests} requests, plant time {plant_t:.3f} s", file=sys.stderr)
+    if not args.quiet:
+        print(f"virtual rig stopped after {requests} requests, plant time {plant_t:.3f} s", file=sys.stderr)
     return 0
+
+
+def _out(text: str) -> None:
+    """Prints to stdout; a reader that went away (`pneumri run --json | head`)
+    is not an error: the rest of the output is dropped."""
+    try:
+        print(text, flush=True)
+    except BrokenPipeError:
+        # point stdout at /dev/null so the interpreter's final flush does not fail again
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
 
 
 def start_virtual_rig(rig, faults: list[str] = (), timeout_s: float = 20.0) -> tuple[subprocess.Popen, str, str]:
@@ -88,7 +102,7 @@ def start_virtual_rig(rig, faults: list[str] = (), timeout_s: float = 20.0) -> t
     fd, rig_path = tempfile.mkstemp(prefix="pneumri-rig-", suffix=".toml")
     with os.fdopen(fd, "w") as f:
         f.write(rig.to_toml())
-    cmd = [sys.executable, "-m", "pneumri", "virtual-rig", "--rig", rig_path, "--address", "127.0.0.1:0"]
+    cmd = [sys.executable, "-m", "pneumri", "virtual-rig", "--rig", rig_path, "--address", "127.0.0.1:0", "--quiet"]
     for spec in faults:
         cmd += ["--fault", spec]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
@@ -182,9 +196,9 @@ def cmd_run(args) -> int:
         print(f"pneumri: warning: {w}", file=sys.stderr)
     if args.json:
         doc = {k: v for k, v in report.items() if k != "periods_s"}
-        print(json.dumps(doc, indent=2, default=_nan_none))
+        _out(json.dumps(doc, indent=2, default=_nan_none))
     else:
-        print(f"{report['backend']}: {report['ticks']}/{report['expected_ticks']} ticks, {report['overruns']} overruns, "
+        _out(f"{report['backend']}: {report['ticks']}/{report['expected_ticks']} ticks, {report['overruns']} overruns, "
               f"period jitter p99 {report['jitter_p99_s'] * 1e6:.0f} us, max {report['jitter_max_s'] * 1e6:.0f} us"
               + (f" -> {args.log}" if args.log else ""))
     if report["fault"]:
@@ -213,16 +227,16 @@ def cmd_log_summary(args) -> int:
 
     s = summary(args.file)
     if args.json:
-        print(json.dumps(s, indent=2, default=_nan_none, allow_nan=False) if _finite(s) else json.dumps(_clean(s), indent=2))
+        _out(json.dumps(s, indent=2, default=_nan_none, allow_nan=False) if _finite(s) else json.dumps(_clean(s), indent=2))
         return 0
     us = lambda v: "n/a" if v is None else f"{v * 1e3:.3f} ms"  # noqa: E731
-    print(f"{args.file}: {s['ticks']} ticks (expected {s['expected_ticks']}), {s['overruns']} overruns"
+    _out(f"{args.file}: {s['ticks']} ticks (expected {s['expected_ticks']}), {s['overruns']} overruns"
           + (", truncated (writer did not finish)" if s["truncated"] else ""))
-    print(f"period p50 {us(s['period_p50_s'])}, p99 {us(s['period_p99_s'])}, max {us(s['period_max_s'])}")
+    _out(f"period p50 {us(s['period_p50_s'])}, p99 {us(s['period_p99_s'])}, max {us(s['period_max_s'])}")
     for f in s["faults"]:
-        print(f"fault: {f['message']}")
+        _out(f"fault: {f['message']}")
     for st in s["steps"]:
-        print(f"step {st['from_mm']:.1f} -> {st['to_mm']:.1f} mm at {st['t_start_s']:.2f} s: final error {st['final_error_mm']:.3f} mm")
+        _out(f"step {st['from_mm']:.1f} -> {st['to_mm']:.1f} mm at {st['t_start_s']:.2f} s: final error {st['final_error_mm']:.3f} mm")
     return 0
 
 
