@@ -94,8 +94,32 @@ pub const SIGNALS: &[(&str, &str)] = &[
 ];
 
 impl Sample {
+    /// A sample with every signal NaN (not measured).
+    pub fn nan() -> Sample {
+        let n = f64::NAN;
+        Sample {
+            t_s: n,
+            setpoint_m: n,
+            position_m: n,
+            position_true_m: n,
+            velocity_m_s: n,
+            velocity_true_m_s: n,
+            command_pa: n,
+            valve1_command_pa: n,
+            valve2_command_pa: n,
+            valve1_volts: n,
+            valve2_volts: n,
+            p1_pa: n,
+            p2_pa: n,
+            friction_n: n,
+            force_external_n: n,
+            force_measured_n: n,
+            force_raw_n: n,
+        }
+    }
+
     /// The values in the order of `SIGNALS`.
-    pub fn values(&self) -> [f64; 17] {
+    pub fn values(&self) -> [f64; SIGNALS.len()] {
         [
             self.t_s,
             self.setpoint_m,

@@ -16,40 +16,30 @@ use std::io::{BufWriter, Write};
 use std::path::Path;
 use std::time::Duration;
 
+use pneumri_core::{Sample, SIGNALS};
+
 use crate::supervisor::FaultRecord;
 use crate::RtError;
 
 /// Run time between chunk flushes [s].
 pub const FLUSH_EVERY_S: f64 = 0.1;
 
-/// One tick as the loop saw it (SI units).
+/// One tick as the loop saw it (SI units): the signals a simulation records
+/// (`Sample`, named by `pneumri_core::SIGNALS`) and the loop's own.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct TickRecord {
     pub tick: u64,
-    /// time since the run started [s]
-    pub t_s: f64,
+    /// the simulator's signals, as measured on the rig (NaN where the rig has none)
+    pub sample: Sample,
     /// measured period since the previous tick [s]
     pub period_s: f64,
     /// time from wake-up to the end of the write [s]
     pub work_s: f64,
     /// wake-up lateness after the deadline [s]
     pub latency_s: f64,
-    pub setpoint_m: f64,
+    /// unwrapped encoder counts
     pub encoder_counts: i64,
-    pub position_m: f64,
-    pub position_true_m: f64,
-    pub velocity_m_s: f64,
-    pub velocity_true_m_s: f64,
-    pub command_pa: f64,
-    pub valve1_command_pa: f64,
-    pub valve2_command_pa: f64,
-    pub valve1_volts: f64,
-    pub valve2_volts: f64,
-    pub p1_pa: f64,
-    pub p2_pa: f64,
-    pub friction_n: f64,
-    pub force_external_n: f64,
-    pub force_measured_n: f64,
+    /// force-sensor input [V]
     pub force_volts: f64,
     /// overruns since the start (cumulative)
     pub overruns: u64,
@@ -79,28 +69,13 @@ pub enum LogItem {
 }
 
 /// Tick fields in message order: (name, unit). Names of `pneumri_core::SIGNALS` where they exist.
+/// The loop's own fields of a tick message, besides the `SIGNALS` of `Sample`.
 pub const TICK_FIELDS: &[(&str, &str)] = &[
     ("tick", "-"),
-    ("t", "s"),
     ("period", "s"),
     ("work", "s"),
     ("latency", "s"),
-    ("setpoint", "m"),
     ("encoder_counts", "counts"),
-    ("position", "m"),
-    ("position_true", "m"),
-    ("velocity", "m/s"),
-    ("velocity_true", "m/s"),
-    ("command", "Pa"),
-    ("valve1_command", "Pa"),
-    ("valve2_command", "Pa"),
-    ("valve1_volts", "V"),
-    ("valve2_volts", "V"),
-    ("p1", "Pa"),
-    ("p2", "Pa"),
-    ("friction", "N"),
-    ("force_external", "N"),
-    ("force_measured", "N"),
     ("force_volts", "V"),
     ("overruns", "-"),
     ("read_status", "0 ok, 1 no data, 2 error"),
@@ -109,7 +84,7 @@ pub const TICK_FIELDS: &[(&str, &str)] = &[
 
 fn tick_schema() -> String {
     let mut props = String::new();
-    for (i, (name, unit)) in TICK_FIELDS.iter().enumerate() {
+    for (i, (name, unit)) in TICK_FIELDS.iter().chain(SIGNALS).enumerate() {
         if i > 0 {
             props.push(',');
         }
@@ -164,42 +139,18 @@ fn tick_json(r: &TickRecord, out: &mut String) {
         _ => "vented",
     };
     let _ = write!(out, "{{\"tick\":{},", r.tick);
-    let floats = [
-        ("t", r.t_s),
-        ("period", r.period_s),
-        ("work", r.work_s),
-        ("latency", r.latency_s),
-        ("setpoint", r.setpoint_m),
-    ];
-    for (k, v) in floats {
+    let timing = [("period", r.period_s), ("work", r.work_s), ("latency", r.latency_s), ("force_volts", r.force_volts)];
+    let signals = SIGNALS.iter().map(|(name, _)| *name).zip(r.sample.values());
+    for (k, v) in timing.into_iter().chain(signals) {
         let _ = write!(out, "\"{k}\":");
         num(out, v);
         out.push(',');
     }
-    let _ = write!(out, "\"encoder_counts\":{},", r.encoder_counts);
-    let floats = [
-        ("position", r.position_m),
-        ("position_true", r.position_true_m),
-        ("velocity", r.velocity_m_s),
-        ("velocity_true", r.velocity_true_m_s),
-        ("command", r.command_pa),
-        ("valve1_command", r.valve1_command_pa),
-        ("valve2_command", r.valve2_command_pa),
-        ("valve1_volts", r.valve1_volts),
-        ("valve2_volts", r.valve2_volts),
-        ("p1", r.p1_pa),
-        ("p2", r.p2_pa),
-        ("friction", r.friction_n),
-        ("force_external", r.force_external_n),
-        ("force_measured", r.force_measured_n),
-        ("force_volts", r.force_volts),
-    ];
-    for (k, v) in floats {
-        let _ = write!(out, "\"{k}\":");
-        num(out, v);
-        out.push(',');
-    }
-    let _ = write!(out, "\"overruns\":{},\"read_status\":{},\"supervisor\":\"{state}\"}}", r.overruns, r.read_status);
+    let _ = write!(
+        out,
+        "\"encoder_counts\":{},\"overruns\":{},\"read_status\":{},\"supervisor\":\"{state}\"}}",
+        r.encoder_counts, r.overruns, r.read_status
+    );
 }
 
 fn fault_json(f: &FaultRecord) -> String {
@@ -240,10 +191,10 @@ impl StatusLine {
         };
         eprint!(
             "\r t {:7.2} s | x {:8.3} mm | xd {:8.3} mm | e {:+7.3} mm | overruns {} | {}   ",
-            r.t_s,
-            r.position_m * 1e3,
-            r.setpoint_m * 1e3,
-            (r.position_m - r.setpoint_m) * 1e3,
+            r.sample.t_s,
+            r.sample.position_m * 1e3,
+            r.sample.setpoint_m * 1e3,
+            (r.sample.position_m - r.sample.setpoint_m) * 1e3,
             r.overruns,
             state
         );
@@ -304,11 +255,11 @@ impl McapLog {
             LogItem::Tick(r) => {
                 let mut buf = std::mem::take(&mut self.buf);
                 tick_json(r, &mut buf);
-                let t_ns = (r.t_s.max(0.0) * 1e9) as u64;
+                let t_ns = (r.sample.t_s.max(0.0) * 1e9) as u64;
                 self.write(self.tick_ch, t_ns, buf.as_bytes())?;
                 self.buf = buf;
-                if r.t_s - self.last_flush_t >= FLUSH_EVERY_S {
-                    self.last_flush_t = r.t_s;
+                if r.sample.t_s - self.last_flush_t >= FLUSH_EVERY_S {
+                    self.last_flush_t = r.sample.t_s;
                     self.flush()?;
                 }
             }

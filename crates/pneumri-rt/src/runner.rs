@@ -30,6 +30,7 @@ use crate::clock::{self, now_ns, sleep_until_ns, RtSetup};
 use crate::config::{Backend, RtSettings};
 use crate::hardware::{Commands, Hardware, Managed, Readings, Status};
 use crate::log::{self, EndRecord, LogItem, McapLog, TickRecord};
+use pneumri_core::Sample;
 use crate::supervisor::{FaultCause, FaultRecord, Supervisor, SupervisorState, TickInput};
 use crate::RtError;
 
@@ -394,26 +395,29 @@ fn run_loop(
         let done = now_ns();
         let rec = TickRecord {
             tick,
-            t_s: t,
+            sample: Sample {
+                t_s: t,
+                setpoint_m: setpoint,
+                position_m: position,
+                position_true_m: readings.position_true_m,
+                velocity_m_s: velocity,
+                velocity_true_m_s: readings.velocity_true_m_s,
+                command_pa: u,
+                valve1_command_pa: cmd.valve_pa[0],
+                valve2_command_pa: cmd.valve_pa[1],
+                valve1_volts: cmd.valve_volts[0],
+                valve2_volts: cmd.valve_volts[1],
+                p1_pa: readings.p1_pa,
+                p2_pa: readings.p2_pa,
+                friction_n: readings.friction_n,
+                force_external_n: f64::NAN,
+                force_measured_n: force_n,
+                ..Sample::nan()
+            },
             period_s: if tick == 0 { f64::NAN } else { measured_period },
             work_s: (done - wake) as f64 * 1e-9,
             latency_s: (wake - deadline) as f64 * 1e-9,
-            setpoint_m: setpoint,
             encoder_counts: readings.counts,
-            position_m: position,
-            position_true_m: readings.position_true_m,
-            velocity_m_s: velocity,
-            velocity_true_m_s: readings.velocity_true_m_s,
-            command_pa: u,
-            valve1_command_pa: cmd.valve_pa[0],
-            valve2_command_pa: cmd.valve_pa[1],
-            valve1_volts: cmd.valve_volts[0],
-            valve2_volts: cmd.valve_volts[1],
-            p1_pa: readings.p1_pa,
-            p2_pa: readings.p2_pa,
-            friction_n: readings.friction_n,
-            force_external_n: f64::NAN,
-            force_measured_n: force_n,
             force_volts: readings.force_volts,
             overruns: end.overruns,
             read_status: match status {
