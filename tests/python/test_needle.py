@@ -32,7 +32,11 @@ def test_the_insertion_profile_meets_the_phantom_and_fig6_does_not(rig, runs):
     # no force in front of the phantom; the tissue resists insertion (F_L < 0 along +x)
     assert np.all(f[ff["position_true"] < surface - 1e-4] == 0.0)
     inserting = (ff["position_true"] > surface + 1e-3) & (ff["t"] < 18.5)
-    assert inserting.any() and np.all(f[inserting] < 0.0)
+    advancing = inserting & (ff["velocity_true"] > 1e-4)
+    assert advancing.any() and np.mean(f[advancing] < 0.0) > 0.95
+    assert np.mean(f[inserting]) < -0.1
+    # a stick-slip step back inside the gel only reverses the (presliding) shaft friction: small
+    assert np.all(f[inserting] < 0.05)
     # fig6 by default runs without tissue: no sensor reading at all
     fig6 = pneumri.simulate(rig, "smc1", "fig6")
     assert np.all(np.isnan(fig6["force_measured"])) and np.all(fig6["force_external"] == 0.0)

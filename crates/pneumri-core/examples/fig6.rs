@@ -1,6 +1,9 @@
 //! Runs the Fig. 6 protocol with a controller and prints the step metrics:
 //! `cargo run --release -p pneumri-core --example fig6 -- smc1 [key=value ...]`
 //! (overrides with a `c:` prefix go to the controller, the rest to the rig).
+//! `TRACE=1` prints every 25th sample; `DIGEST=1` prints a digest of every
+//! recorded sample's bits (FNV-1a over all signals), to check that a change
+//! leaves a trace bit-identical.
 use pneumri_core::{ControllerConfig, Profile, Rig};
 
 fn main() {
@@ -25,6 +28,17 @@ fn main() {
         for s in r.samples.iter().step_by(25).take_while(|s| s.t_s < 8.0) {
             println!("{:6.3} sp {:6.2} x {:7.3} v {:7.2} vt {:7.2} u {:8.0} p1 {:8.0} p2 {:8.0} fr {:6.2}", s.t_s, s.setpoint_m*1e3, s.position_m*1e3, s.velocity_m_s*1e3, s.velocity_true_m_s*1e3, s.command_pa, s.p1_pa, s.p2_pa, s.friction_n);
         }
+    }
+    if std::env::var("DIGEST").is_ok() {
+        let mut h: u64 = 0xcbf29ce484222325;
+        for s in &r.samples {
+            for v in s.values() {
+                for b in v.to_bits().to_le_bytes() {
+                    h = (h ^ b as u64).wrapping_mul(0x100000001b3);
+                }
+            }
+        }
+        println!("digest {h:016x} over {} samples", r.samples.len());
     }
     for s in &r.metrics.steps {
         println!(

@@ -1,5 +1,7 @@
 //! Random search of a controller's parameters on the Fig. 6 protocol, scored on
-//! the nominal rig and on the ±40 % corners of mass, line delay and friction.
+//! the nominal rig, the ±40 % corners of mass, line delay and friction and 12
+//! interior points (weights `W_NOMINAL`, `W_CORNER`, `W_INTERIOR`, default 3, 2, 1).
+//! The first candidate is the shipped default.
 //! `cargo run --release -p pneumri-core --example tune -- smc1 SECONDS key=lo:hi[:log] ...`
 //! Prints the best parameter sets found, best last.
 //! `... --example tune -- smc1 eval [c:key=value ...]` instead evaluates one
@@ -46,18 +48,29 @@ fn interior() -> Vec<(f64, f64, f64)> {
 
 fn scaled(m: f64, d: f64, f: f64) -> Vec<(String, String)> {
     let base = Rig::builtin("desai2011", &[]).unwrap().unwrap();
-    {
-        {
-            {
-                vec![
-                    ("piston.mass_kg".into(), format!("{}", base.piston.mass_kg * m)),
-                    ("line.delay_s".into(), format!("{}", base.line.delay_s * d)),
-                    ("friction.coulomb_n".into(), format!("{}", base.friction.coulomb_n * f)),
-                    ("friction.stribeck_n".into(), format!("{}", base.friction.stribeck_n * f)),
-                    ("friction.viscous_n_s_per_m".into(), format!("{}", base.friction.viscous_n_s_per_m * f)),
-                ]
-            }
+    vec![
+        ("piston.mass_kg".into(), format!("{}", base.piston.mass_kg * m)),
+        ("line.delay_s".into(), format!("{}", base.line.delay_s * d)),
+        ("friction.coulomb_n".into(), format!("{}", base.friction.coulomb_n * f)),
+        ("friction.stribeck_n".into(), format!("{}", base.friction.stribeck_n * f)),
+        ("friction.viscous_n_s_per_m".into(), format!("{}", base.friction.viscous_n_s_per_m * f)),
+    ]
+}
+
+/// The perturbed rig. Should the rig reject a light piston for its tissue
+/// model's Karnopp band (the tissue is never met on the Fig. 6 protocol), the
+/// band is widened to what the validation asks for.
+fn rig_for(o: &[(String, String)]) -> Rig {
+    match Rig::builtin("desai2011", o).unwrap() {
+        Ok(r) => r,
+        Err(e) if format!("{e:?}").contains("tissue.stick_velocity_m_s") => {
+            let base = Rig::builtin("desai2011", &[]).unwrap().unwrap();
+            let scale: f64 = o.iter().find(|(k, _)| k == "piston.mass_kg").map_or(1.0, |(_, v)| v.parse().unwrap());
+            let mut o = o.to_vec();
+            o.push(("tissue.stick_velocity_m_s".into(), format!("{}", 1e-3 * base.piston.mass_kg / scale)));
+            Rig::builtin("desai2011", &o).unwrap().unwrap()
         }
+        Err(e) => panic!("{e}"),
     }
 }
 
@@ -93,7 +106,7 @@ fn main() {
         labels.extend(interior());
         let cases: Vec<_> = labels
             .iter()
-            .map(|&(m, d, f)| (Rig::builtin("desai2011", &scaled(m, d, f)).unwrap().unwrap(), cfg))
+            .map(|&(m, d, f)| (rig_for(&scaled(m, d, f)), cfg))
             .collect();
         let res = run_cases(&cases, &Profile::fig6());
         let limit = if name == "smc1" { 2.5e-3 } else { 5e-3 };
@@ -128,21 +141,31 @@ fn main() {
             (k.to_string(), p[0].parse().unwrap(), p[1].parse().unwrap(), p.get(2) == Some(&"log"))
         })
         .collect();
-    let corners: Vec<Rig> = corners().iter().map(|o| Rig::builtin("desai2011", o).unwrap().unwrap()).collect();
+    // nominal, the 8 corners, the 12 interior points; weights W_NOMINAL,
+    // W_CORNER, W_INTERIOR (env; defaults 3, 2, 1)
+    let mut corners: Vec<Rig> = corners().iter().map(|o| rig_for(o)).collect();
+    corners.extend(interior().iter().map(|&(m, d, f)| rig_for(&scaled(m, d, f))));
+    let weight = |k: &str, d: f64| std::env::var(k).ok().and_then(|v| v.parse().ok()).unwrap_or(d);
+    let (w_nom, w_cor, w_int) = (weight("W_NOMINAL", 3.0), weight("W_CORNER", 2.0), weight("W_INTERIOR", 1.0));
     let profile = Profile::fig6();
     let mut rng = Lcg(12345);
     let start = std::time::Instant::now();
     let mut best: Option<(f64, String)> = None;
     let mut n = 0;
     while start.elapsed().as_secs_f64() < seconds {
-        let combo: Vec<(String, String)> = space
-            .iter()
-            .map(|(k, lo, hi, log)| {
-                let u = rng.next();
-                let v = if *log { (lo.ln() + u * (hi.ln() - lo.ln())).exp() } else { lo + u * (hi - lo) };
-                (k.clone(), format!("{v:.6e}"))
-            })
-            .collect();
+        // the first candidate is the shipped default, so the best is never worse
+        let combo: Vec<(String, String)> = if n == 0 && best.is_none() {
+            vec![]
+        } else {
+            space
+                .iter()
+                .map(|(k, lo, hi, log)| {
+                    let u = rng.next();
+                    let v = if *log { (lo.ln() + u * (hi.ln() - lo.ln())).exp() } else { lo + u * (hi - lo) };
+                    (k.clone(), format!("{v:.6e}"))
+                })
+                .collect()
+        };
         let cfg = match ControllerConfig::from_toml_str(text, &combo) { Ok(c) => c, Err(_) => continue };
         n += 1;
         let cases: Vec<_> = corners.iter().map(|r| (r.clone(), cfg)).collect();
@@ -150,19 +173,32 @@ fn main() {
         let limit = if name == "smc1" { 2.5e-3 } else { 5e-3 };
         let mut score = 0.0;
         for (i, r) in res.iter().enumerate() {
-            let w = if i == 0 { 5.0 } else { 1.0 };
+            let w = if i == 0 { w_nom } else if i <= 8 { w_cor } else { w_int };
             for s in &r.as_ref().unwrap().metrics.steps {
                 let e = s.final_error_m / 1e-3;
                 let p = if s.p2p_oscillation_m.is_nan() { 10.0 } else { s.p2p_oscillation_m / limit };
                 score += w * (if e > 1.0 { 10.0 + e } else { e * 0.5 } + if p > 1.0 { 10.0 + p } else { p * 0.2 } + if s.settled { 0.0 } else { 5.0 });
             }
         }
+        // the nominal claims are a constraint, not a trade-off
+        let nom = &res[0].as_ref().unwrap().metrics;
+        if !(nom.max_final_error_m < 1e-3 && nom.all_settled && nom.max_p2p_oscillation_m < limit) {
+            score += 1000.0;
+        }
         let desc = combo.iter().map(|(k, v)| format!("c:{k}={v}")).collect::<Vec<_>>().join(" ");
         if best.as_ref().map_or(true, |b| score < b.0) {
             let nom = &res[0].as_ref().unwrap().metrics;
             let worst = res.iter().map(|r| r.as_ref().unwrap().metrics.max_final_error_m).fold(0.0, f64::max);
-            println!("#{n} score {score:8.2} nominal err {:.3} p2p {:.3} settled {} worst err {:.3} | {desc}",
-                nom.max_final_error_m * 1e3, nom.max_p2p_oscillation_m * 1e3, nom.all_settled, worst * 1e3);
+            let ok = |r: &pneumri_core::Result<RunResult>| {
+                let m = &r.as_ref().unwrap().metrics;
+                (m.max_final_error_m < 1e-3, m.max_final_error_m < 1e-3 && m.all_settled)
+            };
+            let count = |range: std::ops::Range<usize>, at_rest: bool| {
+                res[range].iter().filter(|r| if at_rest { ok(r).1 } else { ok(r).0 }).count()
+            };
+            println!("#{n} score {score:8.2} nominal err {:.3} p2p {:.3} settled {} worst err {:.3} corners {}/8 ({} at rest) interior {}/12 ({} at rest) | {desc}",
+                nom.max_final_error_m * 1e3, nom.max_p2p_oscillation_m * 1e3, nom.all_settled, worst * 1e3,
+                count(1..9, false), count(1..9, true), count(9..21, false), count(9..21, true));
             best = Some((score, desc));
         }
     }

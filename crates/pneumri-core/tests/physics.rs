@@ -57,8 +57,9 @@ fn without_friction_the_piston_is_a_double_integrator_with_the_area_force() {
     let mut s = plant.initial_state();
     let u = 1000.0;
     plant.set_commands(&mut s, plant.nominal_pa + u, plant.nominal_pa - u);
-    // let the valve and line settle (time constants 20 and 31 ms) while holding the piston
-    for _ in 0..5000 {
+    // let the valve and line settle (time constants 20 and 31 ms: e^(−32 t) < 1e-13 after 1 s)
+    // while holding the piston
+    for _ in 0..10_000 {
         plant.step(&mut s);
         s.piston = PistonState { x_m: 0.05, v_m_s: 0.0, friction_n: 0.0 };
     }
@@ -70,7 +71,7 @@ fn without_friction_the_piston_is_a_double_integrator_with_the_area_force() {
     }
     let t = n as f64 * plant.dt_s;
     assert!((s.piston.v_m_s - accel * t).abs() < 1e-6 * accel * t + 1e-9, "{} vs {}", s.piston.v_m_s, accel * t);
-    assert!((s.piston.x_m - (0.05 + 0.5 * accel * t * t)).abs() < 1e-9);
+    assert!((s.piston.x_m - (0.05 + 0.5 * accel * t * t)).abs() < 1e-9, "{} vs {}", s.piston.x_m, 0.05 + 0.5 * accel * t * t);
 }
 
 #[test]
