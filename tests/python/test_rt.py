@@ -22,6 +22,11 @@ from pneumri.rt.cli import run, start_virtual_rig, stop_virtual_rig
 from pneumri.signals import SIGNALS
 
 FAST = ["hardware.safety.safe_hold_s=0.1"]
+# The virtual rig is a second process on the same machine; a host that
+# deschedules it for tens of ms (seen on shared 2-core VMs) is not a broken
+# link. Tests of other faults raise the comm timeout and the overrun limit so
+# that only the fault under test can trip; the killed-rig test covers the link.
+TOLERANT = ["hardware.safety.comm_timeout_s=0.5", "hardware.safety.max_consecutive_overruns=100000"]
 
 
 def _rig(extra=()):
@@ -78,7 +83,7 @@ def test_log_cli_summary_and_export(tmp_path):
 )
 def test_injected_fault_trips_with_its_cause(tmp_path, fault, extra, cause):
     log = tmp_path / "f.mcap"
-    r = run(_rig(extra), "smc1", _hold_profile(tmp_path, 1.5), backend="virtual", log=log, faults=[fault])
+    r = run(_rig(TOLERANT + list(extra)), "smc1", _hold_profile(tmp_path, 1.5), backend="virtual", log=log, faults=[fault])
     assert r["fault"] == cause, r["fault_message"]
     df = pneumri.read_log(log)
     faults = df.attrs["faults"]
@@ -96,7 +101,7 @@ def test_injected_fault_trips_with_its_cause(tmp_path, fault, extra, cause):
 
 
 def test_frozen_encoder_is_detected(tmp_path):
-    r = run(_rig(["hardware.safety.frozen_error_m=0.001", "hardware.safety.frozen_command_pa=1000"]), "smc1", _hold_profile(tmp_path, 2.5, mm=10.0), backend="virtual", faults=["encoder_frozen@0.05"])
+    r = run(_rig(TOLERANT + ["hardware.safety.frozen_error_m=0.001", "hardware.safety.frozen_command_pa=1000"]), "smc1", _hold_profile(tmp_path, 2.5, mm=10.0), backend="virtual", faults=["encoder_frozen@0.05"])
     assert r["fault"] in ("encoder_frozen",), r["fault_message"]
 
 
@@ -154,7 +159,7 @@ def _step_run(tmp_path_factory):
     d = tmp_path_factory.mktemp("step")
     prof = d / "step.toml"
     prof.write_text("end_s = 5.0\n[[step]]\nt_s = 0.5\nsetpoint_mm = 10.0\n")
-    rig = _rig(["hardware.safety.comm_timeout_s=0.25"])
+    rig = _rig(TOLERANT)
     runs = []
     for attempt in range(2):
         log = d / f"step{attempt}.mcap"
@@ -227,7 +232,8 @@ def test_run_json_into_a_closed_pipe_is_clean(tmp_path):
 
 
 def test_self_started_virtual_rig_is_quiet(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "pneumri", "run", "--backend", "virtual", "--set", FAST[0], "--profile",
+    out = subprocess.run([sys.executable, "-m", "pneumri", "run", "--backend", "virtual", "--set", FAST[0],
+                          "--set", TOLERANT[0], "--set", TOLERANT[1], "--profile",
                           _hold_profile(tmp_path, 0.3), "--no-status"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert "virtual rig stopped" not in out.stdout + out.stderr
