@@ -592,17 +592,13 @@ pub fn sat(y: f64) -> f64 {
     y.clamp(-1.0, 1.0)
 }
 
-/// SMC I, eq. (14): u′ = −β0 sat((e + a v)/ε).
+/// The settings every controller shares: its velocity estimate and whether
+/// the measured external force enters the feed-forward. In a controller file
+/// they stand beside the law's own keys (`EstimatorParams::KEYS`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct Smc1Params {
-    /// sliding-surface time constant a: on the surface ė = −e/a [s]
-    pub surface_time_constant_s: f64,
-    /// boundary-layer width ε of the saturation [m]
-    pub boundary_layer_m: f64,
-    /// saturation amplitude β0 [Pa]
-    pub amplitude_pa: f64,
-    /// velocity-estimate filter cutoff [Hz]
+pub struct EstimatorParams {
+    /// cutoff of the filtered-difference velocity estimate [Hz]
     pub velocity_filter_hz: f64,
     /// bandwidth of the model-based velocity observer, 0 = filtered difference instead [Hz]
     #[serde(default)]
@@ -619,9 +615,56 @@ pub struct Smc1Params {
     /// observer only: time without an encoder change after which the piston is taken as held [s]
     #[serde(default = "rest_default")]
     pub rest_detect_s: f64,
-    /// add the measured external force to the feed-forward u0
+    /// add the measured external force to the feed-forward u0 (eq. 8)
     #[serde(default = "yes")]
     pub force_feedforward: bool,
+}
+
+impl EstimatorParams {
+    /// The keys of a controller file that belong here rather than to the law.
+    pub const KEYS: &'static [&'static str] = &[
+        "velocity_filter_hz",
+        "velocity_observer_hz",
+        "velocity_horizon_s",
+        "observer_delay_factor",
+        "observer_mass_factor",
+        "rest_detect_s",
+        "force_feedforward",
+    ];
+
+    /// Checks every setting, naming the first bad one.
+    pub fn validate(&self) -> Result<()> {
+        check_positive("velocity_filter_hz", self.velocity_filter_hz)?;
+        check_observer(self.velocity_observer_hz, self.velocity_horizon_s)?;
+        check_observer_model(self.observer_delay_factor, self.observer_mass_factor, self.rest_detect_s)
+    }
+
+    /// The velocity estimator these settings ask for.
+    pub fn estimator(&self, plant: &PlantKnowledge) -> VelocityEstimator {
+        VelocityEstimator::for_params_with(
+            self.velocity_filter_hz,
+            self.velocity_observer_hz,
+            self.velocity_horizon_s,
+            ObserverOptions {
+                delay_factor: self.observer_delay_factor,
+                mass_factor: self.observer_mass_factor,
+                rest_detect_s: self.rest_detect_s,
+            },
+            plant,
+        )
+    }
+}
+
+/// SMC I, eq. (14): u′ = −β0 sat((e + a v)/ε).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Smc1Params {
+    /// sliding-surface time constant a: on the surface ė = −e/a [s]
+    pub surface_time_constant_s: f64,
+    /// boundary-layer width ε of the saturation [m]
+    pub boundary_layer_m: f64,
+    /// saturation amplitude β0 [Pa]
+    pub amplitude_pa: f64,
 }
 
 /// SMC II, eq. (15): the amplitude switches from β1 at rest to β2 < β1 in motion.
@@ -638,25 +681,6 @@ pub struct Smc2Params {
     pub amplitude_fast_pa: f64,
     /// switching speed v0 [m/s]
     pub switch_velocity_m_s: f64,
-    /// velocity-estimate filter cutoff [Hz]
-    pub velocity_filter_hz: f64,
-    /// bandwidth of the model-based velocity observer, 0 = filtered difference instead [Hz]
-    #[serde(default)]
-    pub velocity_observer_hz: f64,
-    /// observer only: the velocity estimate is the one predicted this far ahead [s]
-    #[serde(default)]
-    pub velocity_horizon_s: f64,
-    /// observer only: its model's line delay is this times the rig's [-]
-    #[serde(default = "one")]
-    pub observer_delay_factor: f64,
-    /// observer only: its model's moving mass is this times the rig's [-]
-    #[serde(default = "one")]
-    pub observer_mass_factor: f64,
-    /// observer only: time without an encoder change after which the piston is taken as held [s]
-    #[serde(default = "rest_default")]
-    pub rest_detect_s: f64,
-    #[serde(default = "yes")]
-    pub force_feedforward: bool,
 }
 
 /// SMC III, eqs. (16)–(18): friction and inertia terms in the continuous part,
@@ -674,25 +698,6 @@ pub struct Smc3Params {
     pub coulomb_estimate_n: f64,
     /// speed over which sgn(v̂) in the friction term is smoothed [m/s]
     pub friction_sign_velocity_m_s: f64,
-    /// velocity-estimate filter cutoff [Hz]
-    pub velocity_filter_hz: f64,
-    /// bandwidth of the model-based velocity observer, 0 = filtered difference instead [Hz]
-    #[serde(default)]
-    pub velocity_observer_hz: f64,
-    /// observer only: the velocity estimate is the one predicted this far ahead [s]
-    #[serde(default)]
-    pub velocity_horizon_s: f64,
-    /// observer only: its model's line delay is this times the rig's [-]
-    #[serde(default = "one")]
-    pub observer_delay_factor: f64,
-    /// observer only: its model's moving mass is this times the rig's [-]
-    #[serde(default = "one")]
-    pub observer_mass_factor: f64,
-    /// observer only: time without an encoder change after which the piston is taken as held [s]
-    #[serde(default = "rest_default")]
-    pub rest_detect_s: f64,
-    #[serde(default = "yes")]
-    pub force_feedforward: bool,
 }
 
 /// PID on the position error, derivative on the velocity estimate.
@@ -709,25 +714,6 @@ pub struct PidParams {
     pub integral_limit_pa: f64,
     /// bound on u′ [Pa]
     pub output_limit_pa: f64,
-    /// velocity-estimate filter cutoff [Hz]
-    pub velocity_filter_hz: f64,
-    /// bandwidth of the model-based velocity observer, 0 = filtered difference instead [Hz]
-    #[serde(default)]
-    pub velocity_observer_hz: f64,
-    /// observer only: the velocity estimate is the one predicted this far ahead [s]
-    #[serde(default)]
-    pub velocity_horizon_s: f64,
-    /// observer only: its model's line delay is this times the rig's [-]
-    #[serde(default = "one")]
-    pub observer_delay_factor: f64,
-    /// observer only: its model's moving mass is this times the rig's [-]
-    #[serde(default = "one")]
-    pub observer_mass_factor: f64,
-    /// observer only: time without an encoder change after which the piston is taken as held [s]
-    #[serde(default = "rest_default")]
-    pub rest_detect_s: f64,
-    #[serde(default = "yes")]
-    pub force_feedforward: bool,
 }
 
 fn yes() -> bool {
@@ -769,13 +755,23 @@ fn check_observer_model(delay_factor: f64, mass_factor: f64, rest_detect_s: f64)
     Ok(())
 }
 
-/// A controller description, as in a controller TOML file (`kind = "smc1"` …).
+/// The law of a controller, with its own parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub enum ControllerConfig {
+pub enum LawParams {
     Smc1(Smc1Params),
     Smc2(Smc2Params),
     Smc3(Smc3Params),
     Pid(PidParams),
+}
+
+/// A controller description, as in a controller TOML file (`kind = "smc1"`,
+/// the law's keys and the shared estimator keys, all at the top level).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControllerConfig {
+    /// the law and its parameters
+    pub law: LawParams,
+    /// velocity estimate and feed-forward settings
+    pub estimator: EstimatorParams,
 }
 
 /// The shipped defaults, tuned for the built-in rig.
@@ -795,21 +791,23 @@ impl ControllerConfig {
         for (k, v) in overrides {
             crate::rig::apply_override(&mut table, k, v)?;
         }
+        let kinds = "one of \"smc1\", \"smc2\", \"smc3\", \"pid\"";
         let kind = match table.remove("kind") {
             Some(toml::Value::String(s)) => s,
-            Some(other) => return Err(Error::input("kind", other, "one of \"smc1\", \"smc2\", \"smc3\", \"pid\"")),
-            None => return Err(Error::input("kind", "(missing)", "one of \"smc1\", \"smc2\", \"smc3\", \"pid\"")),
+            Some(other) => return Err(Error::input("kind", other, kinds)),
+            None => return Err(Error::input("kind", "(missing)", kinds)),
         };
         table.remove("description");
-        let cfg = match kind.as_str() {
-            "smc1" => ControllerConfig::Smc1(deserialize_table(table, "controller")?),
-            "smc2" => ControllerConfig::Smc2(deserialize_table(table, "controller")?),
-            "smc3" => ControllerConfig::Smc3(deserialize_table(table, "controller")?),
-            "pid" => ControllerConfig::Pid(deserialize_table(table, "controller")?),
-            other => {
-                return Err(Error::input("kind", format!("\"{other}\""), "one of \"smc1\", \"smc2\", \"smc3\", \"pid\""))
-            }
+        let (shared, own): (toml::Table, toml::Table) =
+            table.into_iter().partition(|(k, _)| EstimatorParams::KEYS.contains(&k.as_str()));
+        let law = match kind.as_str() {
+            "smc1" => LawParams::Smc1(deserialize_table(own, "controller")?),
+            "smc2" => LawParams::Smc2(deserialize_table(own, "controller")?),
+            "smc3" => LawParams::Smc3(deserialize_table(own, "controller")?),
+            "pid" => LawParams::Pid(deserialize_table(own, "controller")?),
+            other => return Err(Error::input("kind", format!("\"{other}\""), kinds)),
         };
+        let cfg = ControllerConfig { law, estimator: deserialize_table(shared, "controller")? };
         cfg.validate()?;
         Ok(cfg)
     }
@@ -821,26 +819,23 @@ impl ControllerConfig {
 
     /// The `kind` of this controller.
     pub fn kind(&self) -> &'static str {
-        match self {
-            ControllerConfig::Smc1(_) => "smc1",
-            ControllerConfig::Smc2(_) => "smc2",
-            ControllerConfig::Smc3(_) => "smc3",
-            ControllerConfig::Pid(_) => "pid",
+        match self.law {
+            LawParams::Smc1(_) => "smc1",
+            LawParams::Smc2(_) => "smc2",
+            LawParams::Smc3(_) => "smc3",
+            LawParams::Pid(_) => "pid",
         }
     }
 
     /// Checks every parameter, naming the first bad one.
     pub fn validate(&self) -> Result<()> {
-        match self {
-            ControllerConfig::Smc1(p) => {
+        match self.law {
+            LawParams::Smc1(p) => {
                 check_positive("surface_time_constant_s", p.surface_time_constant_s)?;
                 check_positive("boundary_layer_m", p.boundary_layer_m)?;
                 check_positive("amplitude_pa", p.amplitude_pa)?;
-                check_positive("velocity_filter_hz", p.velocity_filter_hz)?;
-                check_observer(p.velocity_observer_hz, p.velocity_horizon_s)?;
-                check_observer_model(p.observer_delay_factor, p.observer_mass_factor, p.rest_detect_s)?;
             }
-            ControllerConfig::Smc2(p) => {
+            LawParams::Smc2(p) => {
                 check_positive("surface_time_constant_s", p.surface_time_constant_s)?;
                 check_positive("boundary_layer_m", p.boundary_layer_m)?;
                 check_positive("amplitude_slow_pa", p.amplitude_slow_pa)?;
@@ -853,43 +848,35 @@ impl ControllerConfig {
                     ));
                 }
                 check_positive("switch_velocity_m_s", p.switch_velocity_m_s)?;
-                check_positive("velocity_filter_hz", p.velocity_filter_hz)?;
-                check_observer(p.velocity_observer_hz, p.velocity_horizon_s)?;
-                check_observer_model(p.observer_delay_factor, p.observer_mass_factor, p.rest_detect_s)?;
             }
-            ControllerConfig::Smc3(p) => {
+            LawParams::Smc3(p) => {
                 check_positive("surface_time_constant_s", p.surface_time_constant_s)?;
                 check_positive("boundary_layer_m", p.boundary_layer_m)?;
                 check_positive("amplitude_pa", p.amplitude_pa)?;
                 check_range("coulomb_estimate_n", p.coulomb_estimate_n, 0.0, 1e6)?;
                 check_positive("friction_sign_velocity_m_s", p.friction_sign_velocity_m_s)?;
-                check_positive("velocity_filter_hz", p.velocity_filter_hz)?;
-                check_observer(p.velocity_observer_hz, p.velocity_horizon_s)?;
-                check_observer_model(p.observer_delay_factor, p.observer_mass_factor, p.rest_detect_s)?;
             }
-            ControllerConfig::Pid(p) => {
+            LawParams::Pid(p) => {
                 check_range("kp_pa_per_m", p.kp_pa_per_m, 0.0, 1e12)?;
                 check_range("ki_pa_per_m_s", p.ki_pa_per_m_s, 0.0, 1e12)?;
                 check_range("kd_pa_s_per_m", p.kd_pa_s_per_m, 0.0, 1e12)?;
                 check_range("integral_limit_pa", p.integral_limit_pa, 0.0, 1e9)?;
                 check_positive("output_limit_pa", p.output_limit_pa)?;
-                check_positive("velocity_filter_hz", p.velocity_filter_hz)?;
-                check_observer(p.velocity_observer_hz, p.velocity_horizon_s)?;
-                check_observer_model(p.observer_delay_factor, p.observer_mass_factor, p.rest_detect_s)?;
             }
         }
-        Ok(())
+        self.estimator.validate()
     }
 
     /// The parameters as a TOML file (with `kind`).
     pub fn to_toml_string(&self) -> String {
-        let mut table = match self {
-            ControllerConfig::Smc1(p) => toml::Table::try_from(p),
-            ControllerConfig::Smc2(p) => toml::Table::try_from(p),
-            ControllerConfig::Smc3(p) => toml::Table::try_from(p),
-            ControllerConfig::Pid(p) => toml::Table::try_from(p),
+        let mut table = match self.law {
+            LawParams::Smc1(p) => toml::Table::try_from(p),
+            LawParams::Smc2(p) => toml::Table::try_from(p),
+            LawParams::Smc3(p) => toml::Table::try_from(p),
+            LawParams::Pid(p) => toml::Table::try_from(p),
         }
         .expect("controller parameters serialize");
+        table.extend(toml::Table::try_from(self.estimator).expect("estimator parameters serialize"));
         table.insert("kind".into(), toml::Value::String(self.kind().into()));
         toml::to_string(&table).expect("serializes")
     }
@@ -897,210 +884,119 @@ impl ControllerConfig {
     /// The controller for a rig.
     pub fn build(&self, rig: &Rig) -> Box<dyn Controller> {
         let k = PlantKnowledge::from_rig(rig);
-        match *self {
-            ControllerConfig::Smc1(p) => Box::new(Smc1::new(p, k)),
-            ControllerConfig::Smc2(p) => Box::new(Smc2::new(p, k)),
-            ControllerConfig::Smc3(p) => Box::new(Smc3::new(p, k)),
-            ControllerConfig::Pid(p) => Box::new(Pid::new(p, k)),
+        let e = self.estimator;
+        match self.law {
+            LawParams::Smc1(p) => Box::new(LawController::new(p, e, k)),
+            LawParams::Smc2(p) => Box::new(LawController::new(p, e, k)),
+            LawParams::Smc3(p) => Box::new(LawController::new(p, e, k)),
+            LawParams::Pid(p) => Box::new(LawController::new(Pid::new(p), e, k)),
         }
     }
 }
 
-/// SMC I.
-#[derive(Debug, Clone)]
-pub struct Smc1 {
-    pub params: Smc1Params,
-    pub plant: PlantKnowledge,
-    pub velocity: VelocityEstimator,
+/// A control law: u′ from the error e = x − x_d and the velocity estimate v̂.
+pub trait Law: Send {
+    /// u′ of eq. (8) [Pa], for the sample interval `interval_s` [s].
+    fn u_prime(&mut self, e: f64, v: f64, interval_s: f64, plant: &PlantKnowledge) -> f64;
+    /// Back to the state before the first sample (for laws with state).
+    fn reset(&mut self) {}
 }
 
-impl Smc1 {
-    pub fn new(params: Smc1Params, plant: PlantKnowledge) -> Self {
-        Smc1 {
-            velocity: VelocityEstimator::for_params_with(
-                params.velocity_filter_hz,
-                params.velocity_observer_hz,
-                params.velocity_horizon_s,
-                ObserverOptions {
-                    delay_factor: params.observer_delay_factor,
-                    mass_factor: params.observer_mass_factor,
-                    rest_detect_s: params.rest_detect_s,
-                },
-                &plant,
-            ),
-            params,
-            plant,
-        }
+/// SMC I, eq. (14).
+impl Law for Smc1Params {
+    #[inline]
+    fn u_prime(&mut self, e: f64, v: f64, _: f64, _: &PlantKnowledge) -> f64 {
+        let s = e + self.surface_time_constant_s * v;
+        -self.amplitude_pa * sat(s / self.boundary_layer_m)
     }
 }
 
-impl Controller for Smc1 {
-    fn update(&mut self, m: &Measurement) -> f64 {
-        let v = self.velocity.update_at(m.t_s, m.position_m);
-        let p = &self.params;
-        let s = (m.position_m - m.setpoint_m) + p.surface_time_constant_s * v;
-        let u_prime = -p.amplitude_pa * sat(s / p.boundary_layer_m);
-        let u = u_prime - self.plant.feedforward_pa(m.external_force_n, p.force_feedforward);
-        self.velocity.command(u, m.external_force_n);
-        u
-    }
-    fn reset(&mut self) {
-        self.velocity.reset();
-    }
-    fn velocity_estimate(&self) -> f64 {
-        self.velocity.velocity_m_s
+/// SMC II, eq. (15).
+impl Law for Smc2Params {
+    #[inline]
+    fn u_prime(&mut self, e: f64, v: f64, _: f64, _: &PlantKnowledge) -> f64 {
+        let beta = if v.abs() <= self.switch_velocity_m_s { self.amplitude_slow_pa } else { self.amplitude_fast_pa };
+        let s = e + self.surface_time_constant_s * v;
+        -beta * sat(s / self.boundary_layer_m)
     }
 }
 
-/// SMC II.
-#[derive(Debug, Clone)]
-pub struct Smc2 {
-    pub params: Smc2Params,
-    pub plant: PlantKnowledge,
-    pub velocity: VelocityEstimator,
-}
-
-impl Smc2 {
-    pub fn new(params: Smc2Params, plant: PlantKnowledge) -> Self {
-        Smc2 {
-            velocity: VelocityEstimator::for_params_with(
-                params.velocity_filter_hz,
-                params.velocity_observer_hz,
-                params.velocity_horizon_s,
-                ObserverOptions {
-                    delay_factor: params.observer_delay_factor,
-                    mass_factor: params.observer_mass_factor,
-                    rest_detect_s: params.rest_detect_s,
-                },
-                &plant,
-            ),
-            params,
-            plant,
-        }
-    }
-}
-
-impl Controller for Smc2 {
-    fn update(&mut self, m: &Measurement) -> f64 {
-        let v = self.velocity.update_at(m.t_s, m.position_m);
-        let p = &self.params;
-        let beta = if v.abs() <= p.switch_velocity_m_s { p.amplitude_slow_pa } else { p.amplitude_fast_pa };
-        let s = (m.position_m - m.setpoint_m) + p.surface_time_constant_s * v;
-        let u_prime = -beta * sat(s / p.boundary_layer_m);
-        let u = u_prime - self.plant.feedforward_pa(m.external_force_n, p.force_feedforward);
-        self.velocity.command(u, m.external_force_n);
-        u
-    }
-    fn reset(&mut self) {
-        self.velocity.reset();
-    }
-    fn velocity_estimate(&self) -> f64 {
-        self.velocity.velocity_m_s
-    }
-}
-
-/// SMC III.
-#[derive(Debug, Clone)]
-pub struct Smc3 {
-    pub params: Smc3Params,
-    pub plant: PlantKnowledge,
-    pub velocity: VelocityEstimator,
-}
-
-impl Smc3 {
-    pub fn new(params: Smc3Params, plant: PlantKnowledge) -> Self {
-        Smc3 {
-            velocity: VelocityEstimator::for_params_with(
-                params.velocity_filter_hz,
-                params.velocity_observer_hz,
-                params.velocity_horizon_s,
-                ObserverOptions {
-                    delay_factor: params.observer_delay_factor,
-                    mass_factor: params.observer_mass_factor,
-                    rest_detect_s: params.rest_detect_s,
-                },
-                &plant,
-            ),
-            params,
-            plant,
-        }
-    }
-}
-
-impl Controller for Smc3 {
-    fn update(&mut self, m: &Measurement) -> f64 {
-        let v = self.velocity.update_at(m.t_s, m.position_m);
-        let p = &self.params;
-        let k = &self.plant;
-        let a = p.surface_time_constant_s;
-        let s = (m.position_m - m.setpoint_m) + a * v;
+/// SMC III, eqs. (16)–(18).
+impl Law for Smc3Params {
+    #[inline]
+    fn u_prime(&mut self, e: f64, v: f64, _: f64, k: &PlantKnowledge) -> f64 {
+        let a = self.surface_time_constant_s;
+        let s = e + a * v;
         // eq. (16) in the e = x − x_d convention: cancel the estimated Coulomb
         // friction (which opposes v) and the a·v̇ inertia term; eq. (18)'s
         // switching part handles what is left, |F_f − F̂_c| < β0′(A1 + A2).
-        let friction_term = p.coulomb_estimate_n * sat(v / p.friction_sign_velocity_m_s) / k.control_area_m2;
+        let friction_term = self.coulomb_estimate_n * sat(v / self.friction_sign_velocity_m_s) / k.control_area_m2;
         let inertia_term = -k.mass_kg / (a * k.control_area_m2) * v;
-        let u_prime = friction_term + inertia_term - p.amplitude_pa * sat(s / p.boundary_layer_m);
-        let u = u_prime - k.feedforward_pa(m.external_force_n, p.force_feedforward);
-        self.velocity.command(u, m.external_force_n);
-        u
-    }
-    fn reset(&mut self) {
-        self.velocity.reset();
-    }
-    fn velocity_estimate(&self) -> f64 {
-        self.velocity.velocity_m_s
+        friction_term + inertia_term - self.amplitude_pa * sat(s / self.boundary_layer_m)
     }
 }
 
-/// PID baseline.
-#[derive(Debug, Clone)]
+/// The PID law and its integral.
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Pid {
     pub params: PidParams,
-    pub plant: PlantKnowledge,
-    pub velocity: VelocityEstimator,
     /// ∫e dt [m s]
     integral_m_s: f64,
 }
 
 impl Pid {
-    pub fn new(params: PidParams, plant: PlantKnowledge) -> Self {
-        Pid {
-            velocity: VelocityEstimator::for_params_with(
-                params.velocity_filter_hz,
-                params.velocity_observer_hz,
-                params.velocity_horizon_s,
-                ObserverOptions {
-                    delay_factor: params.observer_delay_factor,
-                    mass_factor: params.observer_mass_factor,
-                    rest_detect_s: params.rest_detect_s,
-                },
-                &plant,
-            ),
-            params,
-            plant,
-            integral_m_s: 0.0,
-        }
+    pub fn new(params: PidParams) -> Self {
+        Pid { params, integral_m_s: 0.0 }
     }
 }
 
-impl Controller for Pid {
-    fn update(&mut self, m: &Measurement) -> f64 {
-        let v = self.velocity.update_at(m.t_s, m.position_m);
+impl Law for Pid {
+    #[inline]
+    fn u_prime(&mut self, e: f64, v: f64, interval_s: f64, _: &PlantKnowledge) -> f64 {
         let p = &self.params;
-        let e = m.position_m - m.setpoint_m;
         if p.ki_pa_per_m_s > 0.0 {
             let bound = p.integral_limit_pa / p.ki_pa_per_m_s;
-            self.integral_m_s = (self.integral_m_s + e * self.velocity.interval_s).clamp(-bound, bound);
+            self.integral_m_s = (self.integral_m_s + e * interval_s).clamp(-bound, bound);
         }
         let u_prime = -(p.kp_pa_per_m * e + p.ki_pa_per_m_s * self.integral_m_s + p.kd_pa_s_per_m * v);
-        let u = u_prime.clamp(-p.output_limit_pa, p.output_limit_pa)
-            - self.plant.feedforward_pa(m.external_force_n, p.force_feedforward);
+        u_prime.clamp(-p.output_limit_pa, p.output_limit_pa)
+    }
+    fn reset(&mut self) {
+        self.integral_m_s = 0.0;
+    }
+}
+
+/// A law with its velocity estimate and the feed-forward of eq. (8): every
+/// controller of the project. Each sample: v̂ from the encoder position (at the
+/// measured time), u′ from the law, u = u′ − u0, and the command is told to
+/// the estimator (the observer replays it through the valve–line model).
+#[derive(Debug, Clone)]
+pub struct LawController<L: Law> {
+    pub law: L,
+    pub plant: PlantKnowledge,
+    pub velocity: VelocityEstimator,
+    /// add the measured external force to u0
+    pub force_feedforward: bool,
+}
+
+impl<L: Law> LawController<L> {
+    pub fn new(law: L, estimator: EstimatorParams, plant: PlantKnowledge) -> Self {
+        LawController { law, velocity: estimator.estimator(&plant), plant, force_feedforward: estimator.force_feedforward }
+    }
+}
+
+impl<L: Law> Controller for LawController<L> {
+    fn update(&mut self, m: &Measurement) -> f64 {
+        let v = self.velocity.update_at(m.t_s, m.position_m);
+        let e = m.position_m - m.setpoint_m;
+        let u_prime = self.law.u_prime(e, v, self.velocity.interval_s, &self.plant);
+        let u = u_prime - self.plant.feedforward_pa(m.external_force_n, self.force_feedforward);
         self.velocity.command(u, m.external_force_n);
         u
     }
     fn reset(&mut self) {
         self.velocity.reset();
-        self.integral_m_s = 0.0;
+        self.law.reset();
     }
     fn velocity_estimate(&self) -> f64 {
         self.velocity.velocity_m_s

@@ -640,9 +640,7 @@ mod tests {
     fn insertion_rms(ff: bool) -> (f64, f64, f64) {
         let r = rig(&[]);
         let mut cfg = ControllerConfig::builtin("smc1").unwrap().unwrap();
-        if let ControllerConfig::Smc1(p) = &mut cfg {
-            p.force_feedforward = ff;
-        }
+        cfg.estimator.force_feedforward = ff;
         let mut c = cfg.build(&r);
         let mut ext = NeedleInsertion::from_rig(&r, true).unwrap();
         let run = simulate(&r, c.as_mut(), &Profile::insertion(), Some(&mut ext)).unwrap();
