@@ -300,3 +300,17 @@ def test_sweep_builds_the_controller_for_the_nominal_rig(cli, tmp_path):
     assert "smc1 | 1/1" in (out / "sweep.md").read_text()
     assert cli("sweep", "--spread", "1.5", "--out", tmp_path / "bad") == 2
     assert not (tmp_path / "bad").exists()
+
+
+def test_type_stubs_cover_the_compiled_core(repo_root):
+    """Every public name of the compiled core is declared in the shipped stub."""
+    import ast
+
+    from pneumri import _core
+
+    stub = ast.parse((repo_root / "python" / "pneumri" / "_core.pyi").read_text())
+    declared = {n.name for n in stub.body if isinstance(n, (ast.ClassDef, ast.FunctionDef))}
+    declared |= {t.id for n in stub.body if isinstance(n, ast.AnnAssign) for t in [n.target]}
+    public = {n for n in dir(_core) if not n.startswith("_")}
+    assert public <= declared, public - declared
+    assert (repo_root / "python" / "pneumri" / "py.typed").exists()
