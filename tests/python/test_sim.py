@@ -314,3 +314,14 @@ def test_type_stubs_cover_the_compiled_core(repo_root):
     public = {n for n in dir(_core) if not n.startswith("_")}
     assert public <= declared, public - declared
     assert (repo_root / "python" / "pneumri" / "py.typed").exists()
+
+
+def test_outputs_get_the_usual_permissions(cli, tmp_path):
+    import os
+    import stat
+
+    out = tmp_path / "run"
+    assert cli("step-response", "--component", "valve", "--out", out) == 0
+    mask = os.umask(0)
+    os.umask(mask)
+    assert stat.S_IMODE(out.stat().st_mode) == 0o777 & ~mask
