@@ -62,9 +62,12 @@ def plain_python_fig6(rig, ctl) -> np.ndarray:
         code = round((v + 10.0) / lsb)
         return (code * lsb - 10.0) / 10.0 * 600e3
 
-    ring = [[pn] * delay_n, [pn] * delay_n]
+    # start at rest with the chambers balancing the rod bias, as the project's plant does
+    ub = pn * (A1 - A2) / (A1 + A2)
+    p0 = [pn - ub, pn + ub]
+    ring = [[p0[0]] * delay_n, [p0[1]] * delay_n]
     head = 0
-    wv, wl = [pn, pn], [pn, pn]
+    wv, wl = list(p0), list(p0)
     x, v = 0.0, 0.0
     last, vhat, started = 0.0, 0.0, False
     out = []
@@ -151,7 +154,10 @@ def main() -> None:
     print(f"fig6 + SMC I, 67 s simulated at 10 kHz substeps")
     print(f"  plain Python loop : {t_py:8.3f} s  ({67.0 / t_py:8.1f}x real time)")
     print(f"  pneumri.simulate  : {best:8.4f} s  ({67.0 / best:8.0f}x real time)")
-    print(f"  speed-up          : {t_py / best:8.0f}x   (max |position difference| {same * 1e3:.3f} mm)")
+    print(f"  speed-up          : {t_py / best:8.0f}x")
+    print(f"  (the loops agree to {np.max(np.abs(trace['position'][:1250] - x_py[:1250])) * 1e3:.3f} mm over the first 2.5 s (the start of the first step); later they part by"
+          f" up to {same * 1e3:.1f} mm: this SMC I without the observer hunts, and a stick-slip limit cycle amplifies"
+          f" the difference between the plain loop's Euler valve-to-line coupling and the core's exact one)")
     r1 = batch_rate(args.runs, 1)
     r2 = batch_rate(args.runs, os.cpu_count() or 1)
     print(f"simulate_batch, {args.runs} Monte Carlo fig6 runs: {r1:.1f} runs/s on 1 thread, {r2:.1f} runs/s on {os.cpu_count()} -> scaling {r2 / r1:.2f}x")
