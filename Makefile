@@ -36,6 +36,9 @@ test-python: build
 
 bench: build
 	$(PY) bench/bench_sim.py
+	$(PY) bench/bench_line.py
+	$(PY) bench/bench_pi.py
+	$(PY) bench/bench_rt_jitter.py --seconds 10
 
 clean:
 	rm -rf $(VENV) target demo
