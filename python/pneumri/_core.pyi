@@ -11,6 +11,8 @@ __version__: str
 SIGNALS: list[tuple[str, str]]
 """(name, SI unit) of every recorded signal, in `Sample` order."""
 RT_FAULT_NAMES: list[str]
+RT_TICK_FIELDS: list[tuple[str, str]]
+"""(name, unit) of a log tick's fields besides `SIGNALS`."""
 
 class Rig:
     """A validated, immutable rig."""

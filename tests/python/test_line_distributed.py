@@ -52,6 +52,10 @@ def test_fig6_runs_on_the_distributed_plant(cli, tmp_path):
     df = pd.read_csv(out / "trace.csv")
     # chamber pressures are physics now: they move with the piston and stay within the valve range
     assert df["p1_kpa"].std() > 0.1 and df["p1_kpa"].between(-101.4, 600.0).all()
+    # and they are not eq. (5)'s: replaying the same valve commands through the foptd
+    # chain would reach the chamber 26.5 ms later, lagged; the finite-volume line differs
+    foptd = pneumri.simulate("desai2011", "smc1", "fig6").to_pandas()
+    assert (df["p1_kpa"] - foptd["p1_kpa"]).abs().max() > 1.0
 
 
 def test_distributed_chambers_settle_to_the_valve_pressure():

@@ -237,3 +237,13 @@ def test_self_started_virtual_rig_is_quiet(tmp_path):
                           _hold_profile(tmp_path, 0.3), "--no-status"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert "virtual rig stopped" not in out.stdout + out.stderr
+
+
+def test_python_column_tables_match_the_rust_ones():
+    """The Python reader's tables name exactly what the Rust core records and the
+    logger writes (pneumri.signals is kept importable without the compiled core)."""
+    from pneumri import _core
+    from pneumri.rt.log import RT_COLUMNS
+
+    assert [(s.name, s.unit) for s in SIGNALS] == [tuple(x) for x in _core.SIGNALS]
+    assert sorted(name for name, _, _ in RT_COLUMNS) == sorted(name for name, _ in _core.RT_TICK_FIELDS)

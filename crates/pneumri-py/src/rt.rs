@@ -146,6 +146,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(rt_run, m)?)?;
     m.add_function(wrap_pyfunction!(virtual_rig_request, m)?)?;
     m.add_function(wrap_pyfunction!(rt_metrics, m)?)?;
+    m.add("RT_TICK_FIELDS", pneumri_rt::log::TICK_FIELDS.to_vec())?;
     m.add("RT_FAULT_NAMES", fault::NAMES.iter().map(|(n, _)| *n).collect::<Vec<_>>())?;
     Ok(())
 }
