@@ -1,0 +1,345 @@
+"""Fits of the paper's pressure models to measured input/output pressures.
+
+valve, eq. (1):       (g s + p)/(s + p)
+line, eq. (5):        (g s + p)/(s + p) · e^(−τ s)
+valve+line:           eq. (1) · eq. (5), the chain of Fig. 2
+
+The model is simulated exactly on the samples (an output-error fit), not
+matched to step templates, so any input works: steps, multi-sines, chirps.
+Convention: the input is held between samples (zero-order hold, as a DAQ
+output is), u(t) = u_k on [t_k, t_{k+1}), and the output sample y_k is the
+model's output at t_k for the input then in force, u(t_k − τ).  A lead-lag is
+g·u + (1 − g)·x with x' = p (u − x); with the delay τ = m T + φ (T the sample
+period, 0 ≤ φ < T) the held input changes at t_k + φ within each sample
+interval, and the lag state advances exactly:
+
+    x_{k+1} = e^{−pT} x_k + e^{−p(T−φ)} (1 − e^{−pφ}) u_{k−m−1} + (1 − e^{−p(T−φ)}) u_{k−m}.
+
+The model has unit steady-state gain.  Before the record the system rests at
+an unknown level (fitted along with the parameters, not reported): a record
+may start in the middle of a settling.
+
+Why the delay is known to one sample interval only: with a held input and
+synchronous samples, the sub-sample part φ of the delay and the hf gain g
+trade off exactly (the sampled response depends on e^{−pT} and one numerator
+coefficient, g + (1 − g)(1 − e^{−p(T−φ)}), for any input).  The fit therefore
+finds the whole number of samples m by the cost profile, reports τ at the
+middle of its interval, (m + ½) T, with the standard error T/√12 of a uniform
+position in it, and adds to the gains' variance the part that φ's uncertainty
+moves them by (∂g/∂φ)² T²/12.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import optimize, signal
+
+from pneumri.errors import InputError
+from pneumri.identify.result import Estimate, Fit, least_squares
+
+__all__ = ["lag_response", "cascade_response", "fit_valve", "fit_line", "fit_valve_line"]
+
+
+#: a delay fraction standing for "an instant": the input change recorded with a
+#: sample reaches the output only after that sample was taken
+JUST_AFTER = 1e-12
+
+
+def _shift(u: np.ndarray, m: int, before: float) -> np.ndarray:
+    """u_{k−m}, with the input before the record held at `before`."""
+    if m <= 0:
+        return u
+    return np.concatenate([np.full(m, before), u[:-m]])
+
+
+def lag_response(u: np.ndarray, period_s: float, pole_rad_s: float, whole_samples: int, fraction: float, before: float) -> np.ndarray:
+    """Samples of the unit-gain lag p/(s + p) under the held input `u` delayed by
+    (whole_samples + fraction) sample periods, at rest before the record under
+    the input `before`."""
+    u = np.asarray(u, dtype=float)
+    a = np.exp(-pole_rad_s * period_s)
+    rest = np.exp(-pole_rad_s * period_s * (1.0 - fraction))
+    b_late = 1.0 - rest                       # weight of u_{k−m}, in force over (t_k + φ, t_{k+1})
+    b_early = rest * (1.0 - np.exp(-pole_rad_s * period_s * fraction))  # u_{k−m−1}, over (t_k, t_k + φ)
+    s = _shift(u, whole_samples, before) - before
+    x = signal.lfilter([0.0, b_late, b_early], [1.0, -a], s)
+    return x + before
+
+
+def _held(u: np.ndarray, whole_samples: int, fraction: float, before: float) -> np.ndarray:
+    """The delayed input in force at each sample time t_k."""
+    return _shift(u, whole_samples + (1 if fraction > 0.0 else 0), before)
+
+
+def cascade_response(u, period_s: float, stages: list[tuple[float, float]], delay_s: float = 0.0, before: float | None = None) -> np.ndarray:
+    """Samples of Π (g s + p)/(s + p) · e^(−τ s) under the held input `u` [any unit].
+
+    `stages` are (pole [rad/s], hf gain) pairs; one or two stages (partial
+    fractions, each lag exact).  Before the record the system rests under the
+    input `before` (default: the first input sample)."""
+    u = np.asarray(u, dtype=float)
+    before = float(u[0]) if before is None else float(before)
+    whole = int(np.floor(delay_s / period_s))
+    frac = max(delay_s / period_s - whole, 0.0)
+    held = _held(u, whole, frac, before)
+    if len(stages) == 1:
+        (p, g), = stages
+        return g * held + (1.0 - g) * lag_response(u, period_s, p, whole, frac, before)
+    (p1, g1), (p2, g2) = stages
+    if abs(p1 - p2) < 1e-6 * max(p1, p2):
+        p2 = p2 * (1.0 + 1e-6)  # equal poles: the partial fractions need distinct ones
+    # (g1 s + p1)(g2 s + p2)/((s + p1)(s + p2)) = g1 g2 + c1 p1/(s + p1) + c2 p2/(s + p2)
+    c1 = (1.0 - g1) * (p2 - g2 * p1) / (p2 - p1)
+    c2 = (1.0 - g2) * (p1 - g1 * p2) / (p1 - p2)
+    return (g1 * g2 * held
+            + c1 * lag_response(u, period_s, p1, whole, frac, before)
+            + c2 * lag_response(u, period_s, p2, whole, frac, before)
+            + (1.0 - g1 * g2 - c1 - c2) * before)
+
+
+def _check(t_s, u, y, what: str, input_name: str, output_name: str, min_samples: int = 20):
+    t = np.asarray(t_s, dtype=float).ravel()
+    u = np.asarray(u, dtype=float).ravel()
+    y = np.asarray(y, dtype=float).ravel()
+    if not (t.size == u.size == y.size):
+        raise InputError(f"{what}: got {t.size} times, {u.size} {input_name} and {y.size} {output_name} samples; allowed: one of each per sample")
+    if t.size < min_samples:
+        raise InputError(f"{what}: got {t.size} samples; allowed: at least {min_samples}")
+    for name, v in (("t_s", t), (input_name, u), (output_name, y)):
+        if not np.all(np.isfinite(v)):
+            raise InputError(f"{name}: got a non-finite value at sample {int(np.argmin(np.isfinite(v)))}; allowed: finite numbers")
+    dt = np.diff(t)
+    if np.any(dt <= 0):
+        raise InputError(f"t_s: got times that do not increase (sample {int(np.argmin(dt > 0)) + 1}); allowed: strictly increasing times")
+    period = float(np.median(dt))
+    if np.max(np.abs(dt - period)) > 0.01 * period:
+        raise InputError(f"t_s: got a non-uniform sample period ({dt.min():.6g} to {dt.max():.6g} s); allowed: uniform sampling (within 1 %)")
+    span = float(np.max(u) - np.min(u))
+    scale = max(float(np.max(np.abs(u))), float(np.max(np.abs(y))), 1e-30)
+    if span <= 1e-9 * scale or np.count_nonzero(np.diff(u)) == 0:
+        raise InputError(f"{input_name}: got a constant input ({u[0]:.6g}); allowed: an excitation (a step, a multi-sine or a chirp)")
+    du = u - u[0]
+    dy = y - y[0]
+    # a unit-gain model: the output must follow the input with the same sign
+    if float(du @ dy) <= 0.0:
+        raise InputError(f"{output_name}: moves against {input_name} (correlation of their changes ≤ 0): wrong sign; "
+                         "allowed: an output that follows the input (check the columns and the wiring)")
+    return t, u, y, period
+
+
+def _refuse_outside(what: str, key: str, value: float, lo: float, hi: float):
+    if not (lo <= value <= hi):
+        raise InputError(f"{what}: the fitted {key} is {value:.4g}, outside [{lo:g}, {hi:g}]: the data do not follow the model's form; "
+                         "allowed: a response of the form (g s + p)/(s + p) with 0 ≤ g ≤ 1")
+
+
+def _best_delay(u, y, period, grid, p_lo, p_hi):
+    """The one-lag cost profile over the whole-sample delays of `grid` (midpoint
+    fractions): a coarse pole grid for every delay, then the full minimum for
+    the few best.  Returns ((cost, pole, gain), whole samples)."""
+    coarse = [(_one_stage_profile(u, y, period, m, 0.5, p_lo, p_hi, points=10, refine=False)[0], m) for m in grid]
+    coarse.sort()
+    return min(((_one_stage_profile(u, y, period, m, 0.5, p_lo, p_hi), m) for _, m in coarse[:4]), key=lambda c: c[0][0])
+
+
+def _one_stage_profile(u, y, period, whole, frac, p_lo, p_hi, points: int = 25, refine: bool = True):
+    """min over (p, g) of the cost at a fixed delay; g is linear given p."""
+    before = float(y[0])  # at rest at the first sample
+    held = _held(u, whole, frac, before)
+
+    def solve(log_p):
+        x = lag_response(u, period, float(np.exp(log_p)), whole, frac, before)
+        a = held - x
+        den = float(a @ a)
+        g = float(a @ (y - x)) / den if den > 0 else 0.0
+        r = y - x - g * a
+        return float(r @ r), g
+
+    grid = np.linspace(np.log(p_lo), np.log(p_hi), points)
+    costs = [solve(lp)[0] for lp in grid]
+    i = int(np.argmin(costs))
+    if not refine:
+        return costs[i], float(np.exp(grid[i])), solve(grid[i])[1]
+    lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
+    res = optimize.minimize_scalar(lambda lp: solve(lp)[0], bounds=(lo, hi), method="bounded", options={"xatol": 1e-5})
+    cost, g = solve(res.x)
+    return cost, float(np.exp(res.x)), g
+
+
+def _pole_bounds(t: np.ndarray, period: float) -> tuple[float, float]:
+    return 0.1 / float(t[-1] - t[0]), 3.0 / period
+
+
+def fit_valve(t_s, u, y, *, max_alignment_samples: int = 3, input_name: str = "input", output_name: str = "output") -> Fit:
+    """Fit eq. (1), (g s + p)/(s + p), to the held input `u` and output `y` (same unit).
+
+    The input may lead the output by a whole number of samples (a command
+    recorded at the tick it was computed reaches the valve one tick later);
+    that alignment (0..`max_alignment_samples`) is found from the cost and
+    reported, not fitted as a delay.
+
+    Returns a `Fit` with ``valve.pole_rad_s`` and ``valve.hf_gain``.
+    """
+    what = "valve fit"
+    t, u, y, period = _check(t_s, u, y, what, input_name, output_name)
+    p_lo, p_hi = _pole_bounds(t, period)
+    best = None
+    tie = 1e-6 * float(np.sum((y - np.mean(y)) ** 2))
+    # (whole samples, fraction): JUST_AFTER = the sample taken an instant before the
+    # input change it is recorded with (a control loop's log), 0 = just after it
+    for d in range(0, max_alignment_samples + 1):
+        for frac in (0.0, JUST_AFTER):
+            cost, p, g = _one_stage_profile(u, y, period, d, frac, p_lo, p_hi)
+            # the alignments ends of one interval fit equally well (the sub-sample
+            # degeneracy): keep the shortest, as eq. (1) has no delay
+            if best is None or cost < best[0] - tie:
+                best = (cost, d, frac, p, g)
+    _, d, frac, p0, g0 = best
+
+    def residual(x):
+        return cascade_response(u, period, [(np.exp(x[0]), x[1])], (d + frac) * period, x[2]) - y
+
+    x, cov, r = least_squares(residual, [np.log(p0), g0, y[0]], ["valve.pole_rad_s", "valve.hf_gain", "level before the record"], what)
+    p, g = float(np.exp(x[0])), float(x[1])
+    _refuse_outside(what, "valve.hf_gain", g, 0.0, 1.0)
+    fit = Fit("valve", [
+        Estimate("valve.pole_rad_s", p, p * float(np.sqrt(cov[0, 0])), "rad/s", "eq. (1) pole"),
+        Estimate("valve.hf_gain", g, float(np.sqrt(cov[1, 1])), "1", "eq. (1) high-frequency gain"),
+    ], t, y, y + r, "pressure", notes=[f"input leads output by {d} sample(s){' plus the instant between a sample and the input change recorded with it' if frac else ''}; "
+                                                     f"sample period {period * 1e3:.4g} ms"])
+    return fit
+
+
+#: longest delay searched by default [s]: a 100 m line at 340 m/s is 0.3 s
+DEFAULT_MAX_DELAY_S = 0.5
+
+
+def _delay_grid(t: np.ndarray, period: float, max_delay_s: float | None) -> range:
+    if max_delay_s is None:
+        max_delay_s = min(0.5 * float(t[-1] - t[0]), DEFAULT_MAX_DELAY_S)
+    max_whole = int(max_delay_s / period)
+    return range(0, max(max_whole, 1) + 1)
+
+
+def _refuse_short_delay(what: str, whole: int, period: float):
+    if whole == 0:
+        raise InputError(f"{what}: the delay is shorter than the sample period ({period * 1e3:.4g} ms): the data cannot resolve it; "
+                         "allowed: a delay of at least one sample period (sample faster, or fit --component valve, which has no delay)")
+
+
+def _gain_phi_variance(refit, x_mid: np.ndarray, gain_index: list[int], period: float) -> np.ndarray:
+    """(∂θ/∂φ)² T²/12 for the parameters at `gain_index`, by refitting at φ = T/2 ± T/4."""
+    hi = refit(0.75)
+    lo = refit(0.25)
+    slope = (hi - lo) / (0.5 * period)
+    return np.array([slope[i] ** 2 * period**2 / 12.0 for i in gain_index])
+
+
+def fit_line(t_s, u, y, *, max_delay_s: float | None = None, input_name: str = "input", output_name: str = "output") -> Fit:
+    """Fit eq. (5), (g s + p)/(s + p) e^(−τ s), to the held line-inlet pressure
+    `u` and the chamber-end pressure `y` (same unit).
+
+    Returns a `Fit` with ``line.pole_rad_s``, ``line.hf_gain``, ``line.delay_s``.
+    """
+    what = "line fit"
+    t, u, y, period = _check(t_s, u, y, what, input_name, output_name)
+    p_lo, p_hi = _pole_bounds(t, period)
+    (cost, p0, g0), m = _best_delay(u, y, period, _delay_grid(t, period, max_delay_s), p_lo, p_hi)
+    _refuse_short_delay(what, m, period)
+
+    def solve(frac, x0):
+        def residual(x):
+            return cascade_response(u, period, [(np.exp(x[0]), x[1])], (m + frac) * period, x[2]) - y
+        return least_squares(residual, x0, ["line.pole_rad_s", "line.hf_gain", "level before the record"], what)
+
+    x, cov, r = solve(0.5, [np.log(p0), g0, y[0]])
+    phi_var = _gain_phi_variance(lambda f: solve(f, x)[0], x, [1], period)
+    p, g = float(np.exp(x[0])), float(x[1])
+    _refuse_outside(what, "line.hf_gain", g, 0.0, 1.0)
+    tau = (m + 0.5) * period
+    return Fit("line", [
+        Estimate("line.pole_rad_s", p, p * float(np.sqrt(cov[0, 0])), "rad/s", "eq. (5) pole"),
+        Estimate("line.hf_gain", g, float(np.sqrt(cov[1, 1] + phi_var[0])), "1", "eq. (5) high-frequency gain"),
+        Estimate("line.delay_s", tau, period / np.sqrt(12.0), "s", f"eq. (5) delay: within ({m}, {m + 1}] sample periods"),
+    ], t, y, y + r, "pressure", notes=[f"sample period {period * 1e3:.4g} ms; the delay is known to one sample interval"])
+
+
+def fit_valve_line(t_s, u, y, *, max_delay_s: float | None = None, valve: tuple[float, float] | None = None,
+                   input_name: str = "input", output_name: str = "output") -> Fit:
+    """Fit eq. (1) · eq. (5) to the held valve command `u` and the chamber-end pressure `y`.
+
+    The two lead-lags commute, so input/output data cannot tell which is the
+    valve: without `valve` = (pole [rad/s], hf gain) known from a valve fit,
+    the faster pole is taken as the valve's (as in the paper, 50 against 32
+    rad/s).  With `valve` given, only the line's parameters are fitted.
+    """
+    what = "valve+line fit"
+    t, u, y, period = _check(t_s, u, y, what, input_name, output_name)
+    p_lo, p_hi = _pole_bounds(t, period)
+    grid = _delay_grid(t, period, max_delay_s)
+    (_, p_one, g_one), m_one = _best_delay(u, y, period, grid, p_lo, p_hi)
+    names = ["valve.pole_rad_s", "valve.hf_gain", "line.pole_rad_s", "line.hf_gain"]
+
+    names.append("level before the record")
+
+    def model(x, m, frac):
+        if valve is None:
+            stages = [(np.exp(x[0]), x[1]), (np.exp(x[2]), x[3])]
+        else:
+            stages = [valve, (np.exp(x[0]), x[1])]
+        return cascade_response(u, period, stages, (m + frac) * period, x[-1])
+
+    def solve(m, frac, x0):
+        return least_squares(lambda x: model(x, m, frac) - y, x0, names if valve is None else names[2:], what)
+
+    if valve is None:
+        starts = [[np.log(k * p_one), 0.8, np.log(p_one), min(max(g_one / 0.8, 0.05), 0.95), y[0]] for k in (2.0, 4.0)]
+    else:
+        starts = [[np.log(p_one), min(max(g_one / max(valve[1], 1e-3), 0.05), 0.95), y[0]]]
+    best = None
+    # the lumped delay of a one-lag fit sits later than the true one: search around it, earlier first
+    for m in range(max(m_one - 4, 0), m_one + 2):
+        for x0 in starts:
+            try:
+                x, cov, r = solve(m, 0.5, x0)
+            except InputError:
+                continue
+            c = float(r @ r)
+            if best is None or c < best[0]:
+                best = (c, m, x, cov, r)
+    if best is None:
+        raise InputError(f"{what}: singular design at every delay: the data cannot separate the valve from the line; "
+                         "allowed: a richer excitation, or a known valve (--valve-pole-rad-s, --valve-hf-gain)")
+    _, m, x, cov, r = best
+    _refuse_short_delay(what, m, period)
+    if valve is None and x[0] < x[2]:
+        # the faster lag is the valve's (documented convention)
+        x = np.array([x[2], x[3], x[0], x[1], x[4]])
+        cov = cov[np.ix_([2, 3, 0, 1, 4], [2, 3, 0, 1, 4])]
+    gains = [1, 3] if valve is None else [1]
+    try:
+        phi_var = _gain_phi_variance(lambda f: _aligned(solve(m, f, x)[0], valve), x, gains, period)
+    except InputError:
+        phi_var = np.zeros(len(gains))
+    est = []
+    if valve is None:
+        _refuse_outside(what, "valve.hf_gain", float(x[1]), 0.0, 1.0)
+        est += [Estimate("valve.pole_rad_s", float(np.exp(x[0])), float(np.exp(x[0]) * np.sqrt(cov[0, 0])), "rad/s", "eq. (1) pole (the faster lag)"),
+                Estimate("valve.hf_gain", float(x[1]), float(np.sqrt(cov[1, 1] + phi_var[0])), "1", "eq. (1) high-frequency gain")]
+        xl, cl, vl = x[2:4], cov[2:4, 2:4], phi_var[1]
+    else:
+        xl, cl, vl = x, cov, phi_var[0]
+    _refuse_outside(what, "line.hf_gain", float(xl[1]), 0.0, 1.0)
+    est += [Estimate("line.pole_rad_s", float(np.exp(xl[0])), float(np.exp(xl[0]) * np.sqrt(cl[0, 0])), "rad/s", "eq. (5) pole"),
+            Estimate("line.hf_gain", float(xl[1]), float(np.sqrt(cl[1, 1] + vl)), "1", "eq. (5) high-frequency gain"),
+            Estimate("line.delay_s", (m + 0.5) * period, period / np.sqrt(12.0), "s", f"eq. (5) delay: within ({m}, {m + 1}] sample periods")]
+    notes = [f"sample period {period * 1e3:.4g} ms; the delay is known to one sample interval"]
+    if valve is not None:
+        notes.append(f"valve held at pole {valve[0]:.4g} rad/s, hf gain {valve[1]:.4g} (given)")
+    return Fit("valve+line", est, t, y, y + r, "pressure", notes=notes)
+
+
+def _aligned(x: np.ndarray, valve) -> np.ndarray:
+    if valve is None and x[0] < x[2]:
+        return np.array([x[2], x[3], x[0], x[1], x[4]])
+    return x
