@@ -81,9 +81,10 @@ def covariance(jac: np.ndarray, residual: np.ndarray, names: list[str], what: st
     return s2 * inv / np.outer(norms, norms)
 
 
-def least_squares(residual, x0, names: list[str], what: str, bounds=(-np.inf, np.inf)):
-    """scipy least squares with the standard errors of `covariance`: (x, cov, r)."""
+def least_squares(residual, x0, names: list[str], what: str, bounds=(-np.inf, np.inf), return_jac: bool = False):
+    """scipy least squares with the standard errors of `covariance`: (x, cov, r[, J])."""
     sol = optimize.least_squares(residual, np.asarray(x0, dtype=float), bounds=bounds, x_scale="jac", method="trf")
     r = residual(sol.x)
-    cov = covariance(np.asarray(sol.jac), r, names, what)
-    return sol.x, cov, r
+    jac = np.asarray(sol.jac)
+    cov = covariance(jac, r, names, what)
+    return (sol.x, cov, r, jac) if return_jac else (sol.x, cov, r)
