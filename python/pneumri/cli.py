@@ -25,6 +25,7 @@ COMMAND_MODULES = [
     "rt.cli",
     "force.cli",
     "mri.cli",
+    "identify.cli",
 ]
 
 

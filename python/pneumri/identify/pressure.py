@@ -205,7 +205,7 @@ def fit_valve(t_s, u, y, *, max_alignment_samples: int = 3, input_name: str = "i
     fit = Fit("valve", [
         Estimate("valve.pole_rad_s", p, p * float(np.sqrt(cov[0, 0])), "rad/s", "eq. (1) pole"),
         Estimate("valve.hf_gain", g, float(np.sqrt(cov[1, 1])), "1", "eq. (1) high-frequency gain"),
-    ], t, y, y + r, "pressure", notes=[f"input leads output by {d} sample(s){' plus the instant between a sample and the input change recorded with it' if frac else ''}; "
+    ], t, y, y + r, "pressure [kPa]", display_scale=1e-3, notes=[f"input leads output by {d} sample(s){' plus the instant between a sample and the input change recorded with it' if frac else ''}; "
                                                      f"sample period {period * 1e3:.4g} ms"])
     return fit
 
@@ -261,7 +261,7 @@ def fit_line(t_s, u, y, *, max_delay_s: float | None = None, input_name: str = "
         Estimate("line.pole_rad_s", p, p * float(np.sqrt(cov[0, 0])), "rad/s", "eq. (5) pole"),
         Estimate("line.hf_gain", g, float(np.sqrt(cov[1, 1] + phi_var[0])), "1", "eq. (5) high-frequency gain"),
         Estimate("line.delay_s", tau, period / np.sqrt(12.0), "s", f"eq. (5) delay: within ({m}, {m + 1}] sample periods"),
-    ], t, y, y + r, "pressure", notes=[f"sample period {period * 1e3:.4g} ms; the delay is known to one sample interval"])
+    ], t, y, y + r, "pressure [kPa]", display_scale=1e-3, notes=[f"sample period {period * 1e3:.4g} ms; the delay is known to one sample interval"])
 
 
 def fit_valve_line(t_s, u, y, *, max_delay_s: float | None = None, valve: tuple[float, float] | None = None,
@@ -336,7 +336,7 @@ def fit_valve_line(t_s, u, y, *, max_delay_s: float | None = None, valve: tuple[
     notes = [f"sample period {period * 1e3:.4g} ms; the delay is known to one sample interval"]
     if valve is not None:
         notes.append(f"valve held at pole {valve[0]:.4g} rad/s, hf gain {valve[1]:.4g} (given)")
-    return Fit("valve+line", est, t, y, y + r, "pressure", notes=notes)
+    return Fit("valve+line", est, t, y, y + r, "pressure [kPa]", display_scale=1e-3, notes=notes)
 
 
 def _aligned(x: np.ndarray, valve) -> np.ndarray:

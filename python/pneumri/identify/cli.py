@@ -1,0 +1,94 @@
+"""`pneumri identify fit`: identify a rig's components from measured records."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+COMPONENTS = ("valve", "line", "valve+line", "friction", "mass")
+
+
+def register(sub) -> None:
+    p = sub.add_parser("identify", help="identify a rig's valve, line, friction and mass from measured records")
+    isub = p.add_subparsers(dest="identify_command", metavar="SUBCOMMAND")
+    f = isub.add_parser("fit", help="fit eq. (1), eq. (5), their cascade, eq. (9) with its map, or the moving mass to records")
+    f.add_argument("files", nargs="+", metavar="FILE",
+                   help="CSV (t_s and signal columns with units, docs/identify.md) or MCAP log (pneumri run --log)")
+    f.add_argument("--component", required=True, choices=COMPONENTS, help="what to identify")
+    f.add_argument("--out", required=True, help="output directory: fit.toml, report.md, fit.png (must not hold other output)")
+    f.add_argument("--rig", default="desai2011",
+                   help="rig for areas, encoder count, stroke and (position-only records) the pressure model (friction, mass; default desai2011)")
+    f.add_argument("--max-delay-ms", type=float, default=None, help="longest line delay searched (line, valve+line; default 500 ms or half the record)")
+    f.add_argument("--valve-pole-rad-s", type=float, default=None, help="valve+line: the valve's pole, known from a valve fit (with --valve-hf-gain)")
+    f.add_argument("--valve-hf-gain", type=float, default=None, help="valve+line: the valve's high-frequency gain, known from a valve fit")
+    f.set_defaults(func=cmd_fit)
+    p.set_defaults(func=lambda args: _no_subcommand(p))
+
+
+def _no_subcommand(parser) -> int:
+    parser.print_help()
+    return 2
+
+
+def run_fit(files: list[str], component: str, *, rig=None, max_delay_s: float | None = None, valve: tuple[float, float] | None = None):
+    """The `Fit` of `component` to the records in `files` (the library side of the command)."""
+    from pneumri.identify import friction, pressure
+    from pneumri.identify.data import motion_record, pressure_record, read_table
+    from pneumri.identify.report import combine
+
+    tables = [(path, read_table(path)) for path in files]
+    if component in ("valve", "line", "valve+line"):
+        fits = []
+        for path, df in tables:
+            t, u, y, ucol, ycol = pressure_record(df, path, component)
+            names = dict(input_name=f"{path}: {ucol}", output_name=f"{path}: {ycol}")
+            if component == "valve":
+                fits.append(pressure.fit_valve(t, u, y, **names))
+            elif component == "line":
+                fits.append(pressure.fit_line(t, u, y, max_delay_s=max_delay_s, **names))
+            else:
+                fits.append(pressure.fit_valve_line(t, u, y, max_delay_s=max_delay_s, valve=valve, **names))
+        return combine(fits)
+    runs = []
+    for path, df in tables:
+        t, x, force, source = motion_record(df, path, rig)
+        runs.append(friction.MotionRun(t, x, force, name=str(path)))
+    fit = friction.fit_friction(runs, count_m=rig["encoder.count_m"], stroke_m=rig["cylinder.stroke_m"], need=component)
+    fit.notes.append(f"force from {source}")
+    return fit
+
+
+def cmd_fit(args) -> int:
+    import math
+
+    from pneumri._output import atomic_output_dir
+    from pneumri.errors import InputError
+    from pneumri.identify.report import fit_toml, plot_fit, report_md
+    from pneumri.rig import load_rig
+
+    max_delay = None
+    if args.max_delay_ms is not None:
+        if not (math.isfinite(args.max_delay_ms) and args.max_delay_ms > 0):
+            raise InputError(f"--max-delay-ms: got {args.max_delay_ms}; allowed: a finite number > 0")
+        max_delay = args.max_delay_ms * 1e-3
+    valve = None
+    if (args.valve_pole_rad_s is None) != (args.valve_hf_gain is None):
+        raise InputError("--valve-pole-rad-s/--valve-hf-gain: got only one; allowed: both (a known valve) or neither")
+    if args.valve_pole_rad_s is not None:
+        if args.component != "valve+line":
+            raise InputError(f"--valve-pole-rad-s: given with --component {args.component}; allowed: only with --component valve+line")
+        if not (math.isfinite(args.valve_pole_rad_s) and args.valve_pole_rad_s > 0):
+            raise InputError(f"--valve-pole-rad-s: got {args.valve_pole_rad_s}; allowed: a finite number > 0")
+        if not (math.isfinite(args.valve_hf_gain) and 0.0 <= args.valve_hf_gain <= 1.0):
+            raise InputError(f"--valve-hf-gain: got {args.valve_hf_gain}; allowed: a number in [0, 1]")
+        valve = (args.valve_pole_rad_s, args.valve_hf_gain)
+    rig = load_rig(args.rig) if args.component in ("friction", "mass") else None
+    fit = run_fit(args.files, args.component, rig=rig, max_delay_s=max_delay, valve=valve)
+    sources = [str(Path(f)) for f in args.files]
+    with atomic_output_dir(args.out) as out:
+        (out / "fit.toml").write_text(fit_toml(fit, sources))
+        (out / "report.md").write_text(report_md(fit, sources, "fit.png"))
+        plot_fit(fit, out / "fit.png")
+    for e in fit.estimates:
+        print(f"{e.key:34s} {e.value:12.6g} ± {e.std:.3g} {e.unit}")
+    print(f"-> {args.out}")
+    return 0
