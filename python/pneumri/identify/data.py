@@ -37,7 +37,13 @@ def read_table(path: str | Path):
     if p.suffix.lower() == ".mcap":
         from pneumri.rt.log import read_log
 
-        return read_log(p)
+        df = read_log(p)
+        if len(df) > 1 and "tick" in df.columns:
+            # a log's t_s is the loop's clock; the commands are held one tick each,
+            # so the records are sampled at the ticks: nominal times tick · T
+            period = float(np.nanmedian(df["period_s"])) if "period_s" in df.columns else float(np.median(np.diff(df["t_s"])))
+            df["t_s"] = df["tick"].to_numpy(dtype=float) * period
+        return df
     try:
         df = pd.read_csv(p)
     except Exception as exc:  # pandas raises several types for unreadable files
