@@ -1,0 +1,201 @@
+"""Identification fits against known truth.
+
+The data come from the project's plant (the Rust core's simulator, whose
+pressure and piston responses are checked against closed forms in their own
+tests) at parameters deliberately different from the paper's: valve pole
+35 rad/s and gain 0.7, line pole 20 rad/s, gain 0.35 and delay 40 ms, mass
+0.9 kg, other friction levels and another map.  The fits know nothing of these
+values; the tolerances are the issue's (poles 15 %, delays 5 %, gains 0.05,
+friction levels 15 %, mass 15 %, the truth inside 3 SE for ≥ 9 of 10).
+"""
+
+from __future__ import annotations
+
+import tomllib
+
+import numpy as np
+import pytest
+
+import pneumri
+from pneumri import _core
+from pneumri.identify import MotionRun, cascade_response, fit_friction, fit_line, fit_valve, fit_valve_line
+from pneumri.identify.experiments import ForceRamp, ForceStep, MultiSine, run_open_loop
+from pneumri.line.fit import foptd_step
+
+VALVE = {"valve.pole_rad_s": 35.0, "valve.hf_gain": 0.7}
+LINE = {"line.pole_rad_s": 20.0, "line.hf_gain": 0.35, "line.delay_s": 0.04}
+MAP_M = [0.02, 0.05, 0.08, 0.11, 0.14]
+MAP_SCALE = [1.0, 0.7, 1.25, 0.85, 1.1]
+FRICTION = {"friction.coulomb_n": 0.9, "friction.viscous_n_s_per_m": 0.5, "friction.stribeck_n": 0.6,
+            "friction.stribeck_velocity_m_s": 0.025, "friction.position_m": MAP_M, "friction.scale": MAP_SCALE}
+MASS = {"piston.mass_kg": 0.9}
+# a pressure transducer's noise, a few tenths of a kPa on a 0-600 kPa range
+NOISE_PA = 300.0
+IDENTITY_LINE = {"line.hf_gain": 1.0, "line.delay_s": 0.0}  # the chamber sees the valve outlet
+IDENTITY_VALVE = {"valve.hf_gain": 1.0}                     # the line sees the command
+
+
+def _truth(**sections):
+    out = {}
+    for s in sections.values():
+        out.update(s)
+    return out
+
+
+def _within_3se(estimate, true) -> bool:
+    return abs(estimate.value - true) <= 3.0 * estimate.std
+
+
+def _pressure_record(overrides, seed, noise_pa=NOISE_PA, duration_s=4.0):
+    rig = pneumri.load_rig("desai2011", overrides=overrides)
+    df = run_open_loop(rig, MultiSine(20e3), duration_s)
+    u = df["valve1_command_kpa"].to_numpy() * 1e3
+    y = df["p1_kpa"].to_numpy() * 1e3 + np.random.default_rng(seed).normal(0.0, noise_pa, len(df))
+    return df["t_s"].to_numpy(), u, y
+
+
+@pytest.fixture(scope="module")
+def valve_fit():
+    return fit_valve(*_pressure_record(_truth(a=VALVE, b=IDENTITY_LINE), seed=1))
+
+
+@pytest.fixture(scope="module")
+def line_fit():
+    return fit_line(*_pressure_record(_truth(a=IDENTITY_VALVE, b=LINE), seed=2))
+
+
+@pytest.fixture(scope="module")
+def friction_rig():
+    return pneumri.load_rig("desai2011", overrides=_truth(a=FRICTION, b=MASS, c=VALVE, d=LINE))
+
+
+def _motion(df, rig, name):
+    force = df["p1_kpa"].to_numpy() * 1e3 * rig["cylinder.cap_area_m2"] - df["p2_kpa"].to_numpy() * 1e3 * rig["cylinder.rod_side_area_m2"]
+    return MotionRun(df["t_s"].to_numpy(), df["position_mm"].to_numpy() * 1e-3, force, name)
+
+
+@pytest.fixture(scope="module")
+def friction_fit(friction_rig):
+    rig = friction_rig
+    runs = []
+    for x0 in MAP_M:  # breakaway ramps at each map point, both directions
+        for direction in (1.0, -1.0):
+            runs.append(_motion(run_open_loop(rig, ForceRamp(rig, 0.5 * direction), 6.0, x0), rig, f"ramp {x0} {direction}"))
+    for x0, direction in ((0.01, 1.0), (0.142, -1.0)):  # force steps over the stroke, both directions
+        for force in (1.8, 2.3, 3.0):
+            runs.append(_motion(run_open_loop(rig, ForceStep(rig, direction * force), 1.5, x0), rig, f"step {x0} {force}"))
+    return fit_friction(runs, count_m=rig["encoder.count_m"], stroke_m=rig["cylinder.stroke_m"])
+
+
+# --- the discretization against closed forms --------------------------------------------------------
+
+def test_delayed_lead_lag_matches_the_closed_form_step():
+    """A step through (g s + p)/(s + p) e^{−τ s} is 1 − (1 − g) e^{−p(t − τ)} after τ (foptd_step)."""
+    period = 2e-3
+    t = np.arange(400) * period
+    u = (t >= 0.1).astype(float)
+    for tau in (0.0131, 0.0265, 0.0400 + 0.3 * period):
+        y = cascade_response(u, period, [(20.0, 0.35)], tau, before=0.0)
+        closed = foptd_step(t - 0.1, tau, 20.0, 0.35)
+        # the samples exactly at the input change are the right limit (the held input is in force)
+        assert np.max(np.abs(y - closed)) < 1e-12
+
+
+def test_cascade_matches_the_plants_step_response():
+    """Valve and line in cascade, as the plant integrates them (the core's step response)."""
+    rig = pneumri.load_rig("desai2011", overrides=_truth(a=VALVE, b={"line.pole_rad_s": 20.0, "line.hf_gain": 0.35, "line.delay_s": 0.0413}))
+    t, y = _core.step_response(rig._rig, "valve+line", 0.4, 1e-3)
+    model = cascade_response(np.ones(len(t)), 1e-3, [(35.0, 0.7), (20.0, 0.35)], 0.0413, before=0.0)
+    assert np.max(np.abs(model - np.asarray(y))) < 1e-9
+
+
+# --- pressure fits against the plant ------------------------------------------------------------------
+
+def test_valve_fit_finds_the_true_valve(valve_fit):
+    assert abs(valve_fit["valve.pole_rad_s"].value / 35.0 - 1.0) < 0.15
+    assert abs(valve_fit["valve.hf_gain"].value - 0.7) < 0.05
+
+
+def test_line_fit_finds_the_true_line(line_fit):
+    assert abs(line_fit["line.pole_rad_s"].value / 20.0 - 1.0) < 0.15
+    assert abs(line_fit["line.hf_gain"].value - 0.35) < 0.05
+    assert abs(line_fit["line.delay_s"].value / 0.04 - 1.0) < 0.05
+
+
+def test_valve_line_fit_from_a_step_like_fig2():
+    """The Fig. 2 experiment: a command step, the chamber-end pressure (noisy) after valve and line."""
+    rig = pneumri.load_rig("desai2011", overrides=_truth(a=VALVE, b=LINE))
+    step_kpa = 30.0
+    t, y = _core.step_response(rig._rig, "valve+line", 0.6, 1e-3)
+    t = np.concatenate([np.arange(-50, 0) * 1e-3, np.asarray(t)])
+    u = np.where(t >= 0.0, step_kpa, 0.0) + 275.8
+    y = np.concatenate([np.zeros(50), np.asarray(y)]) * step_kpa + 275.8 + np.random.default_rng(3).normal(0.0, 0.1, t.size)
+    fit = fit_valve_line(t, u, y)
+    assert abs(fit["line.pole_rad_s"].value / 20.0 - 1.0) < 0.15
+    assert abs(fit["line.delay_s"].value / 0.04 - 1.0) < 0.05
+    # one step pins the jump g_v g_l and the slow pole; how the rest splits between
+    # valve and line it resolves poorly, and the reported error says so
+    assert abs(fit["valve.hf_gain"].value * fit["line.hf_gain"].value - 0.7 * 0.35) < 0.02
+    valve_pole, line_pole = fit["valve.pole_rad_s"], fit["line.pole_rad_s"]
+    assert _within_3se(valve_pole, 35.0)
+    assert valve_pole.std / valve_pole.value > 2.0 * line_pole.std / line_pole.value
+    # with the valve known (from a valve fit) the line alone is fitted, within the tolerances
+    known = fit_valve_line(t, u, y, valve=(35.0, 0.7))
+    assert [e.key for e in known.estimates] == ["line.pole_rad_s", "line.hf_gain", "line.delay_s"]
+    assert abs(known["line.pole_rad_s"].value / 20.0 - 1.0) < 0.15
+    assert abs(known["line.hf_gain"].value - 0.35) < 0.05
+    assert abs(known["line.delay_s"].value / 0.04 - 1.0) < 0.05
+
+
+def test_valve_line_fit_from_a_multisine():
+    fit = fit_valve_line(*_pressure_record(_truth(a=VALVE, b=LINE), seed=5))
+    for key, true in (("valve.pole_rad_s", 35.0), ("line.pole_rad_s", 20.0)):
+        assert abs(fit[key].value / true - 1.0) < 0.15
+    for key, true in (("valve.hf_gain", 0.7), ("line.hf_gain", 0.35)):
+        assert abs(fit[key].value - true) < 0.05
+    assert abs(fit["line.delay_s"].value / 0.04 - 1.0) < 0.05
+
+
+def test_noise_degrades_gracefully_and_the_errors_grow_with_it():
+    overrides = _truth(a=IDENTITY_VALVE, b=LINE)
+    quiet = fit_line(*_pressure_record(overrides, seed=4, noise_pa=100.0))
+    loud = fit_line(*_pressure_record(overrides, seed=4, noise_pa=2000.0))
+    # the pole's error is all noise: 20x the noise, about 20x the standard error
+    ratio = loud["line.pole_rad_s"].std / quiet["line.pole_rad_s"].std
+    assert 10.0 < ratio < 40.0
+    assert loud["line.hf_gain"].std > quiet["line.hf_gain"].std
+    # still inside the tolerances at 2 kPa of noise on a ±20 kPa excitation
+    assert abs(loud["line.pole_rad_s"].value / 20.0 - 1.0) < 0.15
+    assert abs(loud["line.hf_gain"].value - 0.35) < 0.05
+    assert abs(loud["line.delay_s"].value / 0.04 - 1.0) < 0.05
+
+
+# --- friction and mass against the plant ---------------------------------------------------------------
+
+def test_breakaway_map_points(friction_fit):
+    static = FRICTION["friction.coulomb_n"] + FRICTION["friction.stribeck_n"]
+    for x, s in zip(MAP_M, MAP_SCALE):
+        est = friction_fit[f"friction.breakaway_n@{x * 1e3:.1f}mm"]
+        assert abs(est.value / (s * static) - 1.0) < 0.15, (x, est)
+    fragment = friction_fit.rig_fragment
+    assert np.allclose(fragment["friction.position_m"], MAP_M, atol=2e-5)
+    assert np.allclose(fragment["friction.scale"], MAP_SCALE, rtol=0.05)
+
+
+def test_friction_levels_and_mass(friction_fit):
+    assert abs(friction_fit["friction.coulomb_n"].value / 0.9 - 1.0) < 0.15
+    assert abs(friction_fit["friction.stribeck_n"].value / 0.6 - 1.0) < 0.15
+    assert abs(friction_fit["piston.mass_kg"].value / 0.9 - 1.0) < 0.15
+
+
+def test_truth_inside_three_standard_errors(valve_fit, line_fit, friction_fit):
+    static = FRICTION["friction.coulomb_n"] + FRICTION["friction.stribeck_n"]
+    checks = [(valve_fit["valve.pole_rad_s"], 35.0), (valve_fit["valve.hf_gain"], 0.7),
+              (line_fit["line.pole_rad_s"], 20.0), (line_fit["line.hf_gain"], 0.35), (line_fit["line.delay_s"], 0.04)]
+    checks += [(friction_fit[k], v) for k, v in FRICTION.items() if not isinstance(v, list)]
+    checks += [(friction_fit["piston.mass_kg"], 0.9)]
+    checks += [(friction_fit[f"friction.breakaway_n@{x * 1e3:.1f}mm"], s * static) for x, s in zip(MAP_M, MAP_SCALE)]
+    inside = [_within_3se(e, v) for e, v in checks]
+    assert len(checks) == 15
+    assert sum(inside) >= 0.9 * len(checks), [(e.key, e.value, e.std, v) for (e, v), ok in zip(checks, inside) if not ok]
+    assert all(e.std > 0 for e, _ in checks)
