@@ -46,6 +46,9 @@ RAMP_MIN_RISE_S = 0.5
 #: counts of motion used to locate the onset (enough to average the quantization,
 #: few enough that the excess force still grows linearly)
 ONSET_COUNTS = 30
+#: largest relative standard error of a reported friction or mass value: above it
+#: the 2-SE interval reaches zero, and the data do not determine the value
+MAX_RELATIVE_STD = 0.5
 #: margin to the end stops within which step data are not fitted [m]
 STOP_MARGIN_M = 2e-3
 
@@ -329,9 +332,12 @@ def fit_friction(runs: list[MotionRun], *, count_m: float, stroke_m: float, need
         for name, v, var in zip(names, vals, np.diag(cov_log)):
             unit = {"piston.mass_kg": "kg", "friction.viscous_n_s_per_m": "N s/m", "friction.stribeck_velocity_m_s": "m/s"}.get(name, "N")
             estimates.append(Estimate(name, float(v), float(v * np.sqrt(var)), unit, "force steps, output-error fit of the positions"))
-        for name, v in zip(names, vals):
+        for name, v, var in zip(names, vals, np.diag(cov_log)):
             if not (np.isfinite(v) and v > 0):
                 raise InputError(f"{need} fit: the fitted {name} is {v:.4g}; allowed: a positive value (the steps do not support the fit)")
+            if not np.sqrt(var) < MAX_RELATIVE_STD:
+                raise InputError(f"{need} fit: the force steps do not determine {name} ({v:.3g} ± {v * np.sqrt(var):.3g}); "
+                                 "allowed: steps at several force levels in both directions, from just above breakaway to well above it")
         if vals[4] > 1.0 or vals[4] < 1e-4:
             raise InputError(f"{need} fit: the fitted friction.stribeck_velocity_m_s is {vals[4]:.3g} m/s, outside [1e-4, 1] m/s: "
                              "the steps do not resolve the Stribeck curve; allowed: steps slightly above breakaway")

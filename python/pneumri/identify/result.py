@@ -78,7 +78,22 @@ def covariance(jac: np.ndarray, residual: np.ndarray, names: list[str], what: st
         bad = names[int(np.argmax(np.abs(vt[-1])))]
         raise InputError(f"{what}: singular design: {bad} cannot be separated from the other parameters by these data; allowed: data that excite every parameter")
     inv = (vt.T / sv**2) @ vt
-    return s2 * inv / np.outer(norms, norms)
+    return s2 * correlation_inflation(residual) * inv / np.outer(norms, norms)
+
+
+def correlation_inflation(residual: np.ndarray) -> float:
+    """(1 + ρ)/(1 − ρ), ρ the lag-one autocorrelation of the residuals (≥ 0).
+
+    s² (JᵀJ)⁻¹ assumes independent residuals.  Residuals that drift together
+    (a model error, a slow disturbance) carry fewer independent samples than
+    their count; for AR(1) residuals the variance of a mean grows by this
+    factor, which is applied to the whole covariance (1 for white noise)."""
+    r = residual - np.mean(residual)
+    den = float(r @ r)
+    if den <= 0.0 or r.size < 3:
+        return 1.0
+    rho = min(max(float(r[1:] @ r[:-1]) / den, 0.0), 0.999)
+    return (1.0 + rho) / (1.0 - rho)
 
 
 def least_squares(residual, x0, names: list[str], what: str, bounds=(-np.inf, np.inf), return_jac: bool = False):
