@@ -39,6 +39,7 @@ bench: build
 	$(PY) bench/bench_line.py
 	$(PY) bench/bench_pi.py
 	$(PY) bench/bench_rt_jitter.py --seconds 10
+	$(PY) bench/bench_identify.py
 
 clean:
 	rm -rf $(VENV) target demo

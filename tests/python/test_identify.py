@@ -11,7 +11,6 @@ friction levels 15 %, mass 15 %, the truth inside 3 SE for ≥ 9 of 10).
 
 from __future__ import annotations
 
-import tomllib
 
 import numpy as np
 import pytest

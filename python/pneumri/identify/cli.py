@@ -48,12 +48,13 @@ def run_fit(files: list[str], component: str, *, rig=None, max_delay_s: float | 
             else:
                 fits.append(pressure.fit_valve_line(t, u, y, max_delay_s=max_delay_s, valve=valve, **names))
         return combine(fits)
-    runs = []
+    runs, sources = [], []
     for path, df in tables:
         t, x, force, source = motion_record(df, path, rig)
         runs.append(friction.MotionRun(t, x, force, name=str(path)))
+        sources.append(source)
     fit = friction.fit_friction(runs, count_m=rig["encoder.count_m"], stroke_m=rig["cylinder.stroke_m"], need=component)
-    fit.notes.append(f"force from {source}")
+    fit.notes.extend(f"force from {s}" for s in dict.fromkeys(sources))
     return fit
 
 
