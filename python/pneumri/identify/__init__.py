@@ -3,22 +3,38 @@ line (eq. 5) models, friction (eq. 9 with its position map) and the moving
 mass, each value with a standard error (docs/identify.md).
 
 The fits take arrays in SI units, whether they came from a CSV file or an MCAP
-log (`pneumri.read_log`); `pneumri identify fit` is the command line."""
+log (`pneumri.read_log`); `pneumri identify fit` is the command line.  Names
+are imported lazily, so that the CLI (which imports `pneumri.identify.cli`)
+starts without numpy and scipy."""
 
-from pneumri.identify.friction import Breakaway, MotionRun, breakaway, classify, fit_friction
-from pneumri.identify.pressure import cascade_response, fit_line, fit_valve, fit_valve_line
-from pneumri.identify.result import Estimate, Fit
+from __future__ import annotations
 
-__all__ = [
-    "Breakaway",
-    "Estimate",
-    "Fit",
-    "MotionRun",
-    "breakaway",
-    "cascade_response",
-    "classify",
-    "fit_friction",
-    "fit_line",
-    "fit_valve",
-    "fit_valve_line",
-]
+import importlib
+from typing import Any
+
+_LAZY = {
+    "Breakaway": "pneumri.identify.friction",
+    "MotionRun": "pneumri.identify.friction",
+    "breakaway": "pneumri.identify.friction",
+    "classify": "pneumri.identify.friction",
+    "fit_friction": "pneumri.identify.friction",
+    "cascade_response": "pneumri.identify.pressure",
+    "fit_line": "pneumri.identify.pressure",
+    "fit_valve": "pneumri.identify.pressure",
+    "fit_valve_line": "pneumri.identify.pressure",
+    "Estimate": "pneumri.identify.result",
+    "Fit": "pneumri.identify.result",
+}
+
+__all__ = sorted(_LAZY)
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'pneumri.identify' has no attribute {name!r}")
+    return getattr(importlib.import_module(module), name)
+
+
+def __dir__() -> list[str]:
+    return __all__
