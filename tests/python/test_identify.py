@@ -198,3 +198,15 @@ def test_truth_inside_three_standard_errors(valve_fit, line_fit, friction_fit):
     assert len(checks) == 15
     assert sum(inside) >= 0.9 * len(checks), [(e.key, e.value, e.std, v) for (e, v), ok in zip(checks, inside) if not ok]
     assert all(e.std > 0 for e, _ in checks)
+
+
+def test_dataframes_from_a_trace_fit_like_arrays():
+    """`fit_frames` takes the columns of trace.csv / read_log: the same fit as the arrays give."""
+    from pneumri.identify import fit_frames
+
+    rig = pneumri.load_rig("desai2011", overrides=_truth(a=VALVE, b=LINE))
+    df = run_open_loop(rig, MultiSine(20e3), 2.0)
+    framed = fit_frames([("trace", df)], "valve+line")
+    direct = fit_valve_line(df["t_s"], df["valve1_command_kpa"] * 1e3, df["p1_kpa"] * 1e3)
+    for e in direct.estimates:
+        assert framed[e.key].value == pytest.approx(e.value, rel=1e-9)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-COMPONENTS = ("valve", "line", "valve+line", "friction", "mass")
+from pneumri.identify.fit import COMPONENTS
 
 
 def register(sub) -> None:
@@ -27,35 +27,6 @@ def register(sub) -> None:
 def _no_subcommand(parser) -> int:
     parser.print_help()
     return 2
-
-
-def run_fit(files: list[str], component: str, *, rig=None, max_delay_s: float | None = None, valve: tuple[float, float] | None = None):
-    """The `Fit` of `component` to the records in `files` (the library side of the command)."""
-    from pneumri.identify import friction, pressure
-    from pneumri.identify.data import motion_record, pressure_record, read_table
-    from pneumri.identify.report import combine
-
-    tables = [(path, read_table(path)) for path in files]
-    if component in ("valve", "line", "valve+line"):
-        fits = []
-        for path, df in tables:
-            t, u, y, ucol, ycol = pressure_record(df, path, component)
-            names = dict(input_name=f"{path}: {ucol}", output_name=f"{path}: {ycol}")
-            if component == "valve":
-                fits.append(pressure.fit_valve(t, u, y, **names))
-            elif component == "line":
-                fits.append(pressure.fit_line(t, u, y, max_delay_s=max_delay_s, **names))
-            else:
-                fits.append(pressure.fit_valve_line(t, u, y, max_delay_s=max_delay_s, valve=valve, **names))
-        return combine(fits)
-    runs, sources = [], []
-    for path, df in tables:
-        t, x, force, source = motion_record(df, path, rig)
-        runs.append(friction.MotionRun(t, x, force, name=str(path)))
-        sources.append(source)
-    fit = friction.fit_friction(runs, count_m=rig["encoder.count_m"], stroke_m=rig["cylinder.stroke_m"], need=component)
-    fit.notes.extend(f"force from {s}" for s in dict.fromkeys(sources))
-    return fit
 
 
 def cmd_fit(args) -> int:
@@ -83,7 +54,9 @@ def cmd_fit(args) -> int:
             raise InputError(f"--valve-hf-gain: got {args.valve_hf_gain}; allowed: a number in [0, 1]")
         valve = (args.valve_pole_rad_s, args.valve_hf_gain)
     rig = load_rig(args.rig) if args.component in ("friction", "mass") else None
-    fit = run_fit(args.files, args.component, rig=rig, max_delay_s=max_delay, valve=valve)
+    from pneumri.identify.fit import fit_files
+
+    fit = fit_files(args.files, args.component, rig=rig, max_delay_s=max_delay, valve=valve)
     sources = [str(Path(f)) for f in args.files]
     with atomic_output_dir(args.out) as out:
         (out / "fit.toml").write_text(fit_toml(fit, sources))
