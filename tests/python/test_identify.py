@@ -115,6 +115,19 @@ def test_valve_fit_finds_the_true_valve(valve_fit):
     assert abs(valve_fit["valve.hf_gain"].value - 0.7) < 0.05
 
 
+def test_valve_fit_from_a_step():
+    """A valve step as the plant integrates it, sampled as the held input changes (no latency)."""
+    rig = pneumri.load_rig("desai2011", overrides=VALVE)
+    t, y = _core.step_response(rig._rig, "valve", 0.3, 1e-3)
+    t = np.concatenate([np.arange(-30, 0) * 1e-3, np.asarray(t)])
+    u = np.where(t >= 0.0, 20e3, 0.0) + 275.8e3
+    y = np.concatenate([np.zeros(30), np.asarray(y)]) * 20e3 + 275.8e3 + np.random.default_rng(6).normal(0.0, NOISE_PA, t.size)
+    fit = fit_valve(t, u, y)
+    assert abs(fit["valve.pole_rad_s"].value / 35.0 - 1.0) < 0.15
+    assert abs(fit["valve.hf_gain"].value - 0.7) < 0.05
+    assert "by 0 sample(s);" in fit.notes[0]
+
+
 def test_line_fit_finds_the_true_line(line_fit):
     assert abs(line_fit["line.pole_rad_s"].value / 20.0 - 1.0) < 0.15
     assert abs(line_fit["line.hf_gain"].value - 0.35) < 0.05

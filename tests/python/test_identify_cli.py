@@ -69,7 +69,15 @@ def test_friction_from_csv_traces_writes_the_map(cli, records, tmp_path):
     fragment = tomllib.loads((out / "fit.toml").read_text())
     assert len(fragment["friction"]["position_m"]) == len(fragment["friction"]["scale"]) == 2
     assert fragment["friction"]["scale"][0] == 1.0
-    assert 0.1 < fragment["piston"]["mass_kg"] < 10.0
+    # a second truth: the paper's eq. (9) and mass, a uniform map
+    assert abs(fragment["friction"]["scale"][1] - 1.0) < 0.15
+    assert abs(fragment["friction"]["coulomb_n"] / 1.1 - 1.0) < 0.15
+    assert abs(fragment["friction"]["stribeck_n"] / 0.5 - 1.0) < 0.15
+    assert abs(fragment["piston"]["mass_kg"] / 0.675 - 1.0) < 0.15
+    report = (out / "report.md").read_text()
+    for point in ("40.0mm", "100.0mm"):  # the breakaway levels, 1.1 + 0.5 N
+        row = next(line for line in report.splitlines() if f"breakaway_n@{point}" in line)
+        assert abs(float(row.split("|")[2]) / 1.6 - 1.0) < 0.15
     overrides = {f"{s}.{k}": v for s, body in fragment.items() for k, v in body.items()}
     pneumri.load_rig("desai2011", overrides=overrides)
 
