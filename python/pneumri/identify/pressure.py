@@ -227,7 +227,7 @@ def _refuse_short_delay(what: str, whole: int, period: float):
                          "allowed: a delay of at least one sample period (sample faster, or fit --component valve, which has no delay)")
 
 
-def _gain_phi_variance(refit, x_mid: np.ndarray, gain_index: list[int], period: float) -> np.ndarray:
+def _gain_phi_variance(refit, gain_index: list[int], period: float) -> np.ndarray:
     """(∂θ/∂φ)² T²/12 for the parameters at `gain_index`, by refitting at φ = T/2 ± T/4."""
     hi = refit(0.75)
     lo = refit(0.25)
@@ -253,7 +253,7 @@ def fit_line(t_s, u, y, *, max_delay_s: float | None = None, input_name: str = "
         return least_squares(residual, x0, ["line.pole_rad_s", "line.hf_gain", "level before the record"], what)
 
     x, cov, r = solve(0.5, [np.log(p0), g0, y[0]])
-    phi_var = _gain_phi_variance(lambda f: solve(f, x)[0], x, [1], period)
+    phi_var = _gain_phi_variance(lambda f: solve(f, x)[0], [1], period)
     p, g = float(np.exp(x[0])), float(x[1])
     _refuse_outside(what, "line.hf_gain", g, 0.0, 1.0)
     tau = (m + 0.5) * period
@@ -318,7 +318,7 @@ def fit_valve_line(t_s, u, y, *, max_delay_s: float | None = None, valve: tuple[
         cov = cov[np.ix_([2, 3, 0, 1, 4], [2, 3, 0, 1, 4])]
     gains = [1, 3] if valve is None else [1]
     try:
-        phi_var = _gain_phi_variance(lambda f: _aligned(solve(m, f, x)[0], valve), x, gains, period)
+        phi_var = _gain_phi_variance(lambda f: _aligned(solve(m, f, x)[0], valve), gains, period)
     except InputError:
         phi_var = np.zeros(len(gains))
     est = []
