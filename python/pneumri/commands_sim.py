@@ -42,16 +42,20 @@ def register(sub) -> None:
     p.add_argument("--controllers", default="smc1,smc2,smc3", help="comma-separated controllers (default smc1,smc2,smc3)")
     p.add_argument("--spread", type=float, default=0.4, help="perturbation range: factors in [1 - spread, 1 + spread] (default 0.4)")
     p.add_argument("--random", type=int, default=12, help="random interior points besides the nominal rig and the 8 corners (default 12)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", required=True, help="output directory (sweep.csv, sweep.md)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random interior points (default: 0)")
+    p.add_argument("--out", required=True, help="output directory (sweep.csv, sweep.md, sweep.png)")
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("step-response", help="model step responses of the valve and line (Fig. 2)")
     _add_rig_args(p)
-    p.add_argument("--component", choices=["valve", "line", "valve+line"], default="valve+line")
-    p.add_argument("--line-model", choices=["foptd", "distributed"], default="foptd", help="line model for valve+line (default foptd)")
-    p.add_argument("--duration-s", type=float, default=0.3)
-    p.add_argument("--dt-s", type=float, default=1e-4)
+    p.add_argument("--component", choices=["valve", "line", "valve+line"], default="valve+line",
+                   help="valve (eq. 1), line (eq. 5) or both in series (default: valve+line)")
+    p.add_argument("--line-model", action="append", metavar="MODEL[,MODEL...]",
+                   help="line model(s) for the plot: foptd (eq. 5), distributed (finite volumes, valve+line only); "
+                        "comma-separated or repeated, all on one plot; the first is step.csv's response column (default: foptd)")
+    p.add_argument("--measured", metavar="FILE.csv", help="measured response to overlay (like Fig. 2's 'actual'): CSV with columns t_s, response (normalized to the step)")
+    p.add_argument("--duration-s", type=float, default=0.3, help="simulated time [s] (default: 0.3)")
+    p.add_argument("--dt-s", type=float, default=1e-4, help="sample interval [s] (default: 1e-4)")
     p.add_argument("--out", required=True, help="output directory (step.csv, step.png)")
     p.set_defaults(func=cmd_step_response)
 
@@ -60,7 +64,9 @@ def _write_run(out: Path, trace, metrics_extra: dict) -> dict:
     metrics = trace.metrics()
     doc = {
         "controller": trace.controller,
+        "controller_kind": trace.controller_kind,
         "rig": trace.rig,
+        "rig_as_used": trace.rig_label,
         "profile": trace.profile.name,
         "simulated_time_s": trace.simulated_time_s,
         "wall_time_s": trace.wall_time_s,
@@ -94,17 +100,19 @@ def cmd_simulate(args) -> int:
         extra = {"tissue": True, "hysteresis_compensation": args.compensate_hysteresis, **insertion["metrics"]}
     with atomic_output_dir(args.out) as out:
         doc = _write_run(out, trace, extra)
-        (out / "rig.toml").write_text(rig.to_toml())
-        (out / "controller.toml").write_text(controller.to_toml())
-        trace.plot(out / "plot.png", title=f"{controller.kind.upper()} on {rig.name}, profile {profile.name}")
+        (out / "rig.toml").write_text(rig.provenance_toml())
+        (out / "controller.toml").write_text(f"# controller as used: {controller.source!r}" + "".join(f"\n# override: {o}" for o in args.controller_overrides) + "\n" + controller.to_toml())
+        trace.plot(out / "plot.png", title=f"{trace.controller_label} on {rig.label}, profile {profile.name}")
         if insertion is not None:
             from pneumri.plots import plot_insertion
 
             insertion["other"].to_csv(out / insertion["other_csv"])
             plot_insertion(insertion["ff"], insertion["no_ff"], insertion["compensated"], out / "insertion.png",
-                           window=insertion["metrics"]["insertion_window_s"], title=f"{controller.kind.upper()} on {rig.name}, profile {profile.name}")
-    print(f"{controller.kind} on {rig.name}, {profile.name}: max final error {doc['max_final_error_mm']:.3f} mm, "
-          f"max p2p {_fmt(doc['max_p2p_oscillation_mm'])} mm, {trace.simulated_time_s:.1f} s simulated in {trace.wall_time_s:.3f} s -> {args.out}")
+                           window=insertion["metrics"]["insertion_window_s"], title=f"{trace.controller_label} on {rig.label}, profile {profile.name}")
+    unsettled = sum(not st["settled"] for st in doc["steps"])
+    settled = f"{unsettled} of {len(doc['steps'])} steps never settled" if unsettled else f"all {len(doc['steps'])} steps settled"
+    print(f"{trace.controller_label} on {rig.label}, {profile.name}: max final error {doc['max_final_error_mm']:.3f} mm, "
+          f"max p2p {_fmt(doc['max_p2p_oscillation_mm'])} mm, {settled}, {trace.simulated_time_s:.1f} s simulated in {trace.wall_time_s:.3f} s -> {args.out}")
     if insertion is not None:
         m = insertion["metrics"]
         print(f"needle insertion: force RMS error raw {m['force_rms_error_raw_n']:.4f} N, compensated {m['force_rms_error_compensated_n']:.4f} N; "
@@ -140,29 +148,64 @@ def _fmt(x) -> str:
 P2P_LIMIT_MM = {"smc1": 2.5, "smc2": 5.0, "smc3": 5.0}
 FINAL_ERROR_LIMIT_MM = 1.0
 
+#: what each claim says, in our words, with where the paper makes it
+CLAIM_SOURCES = {
+    "final_error": "Sec. V: the experiments show a position accuracy better than 1 mm (the MR images' resolution) after every step of Fig. 6.",
+    "p2p": "Sec. V: the peak-to-peak oscillation before the slider stabilizes at the target stays below 2.5 mm for SMC I and 5 mm for SMC II and III.",
+    "settled": "Sec. V: the controllers give stable position control: after each step the slider comes to rest (stick-slip ends) near the target.",
+    "one_mm": "Sec. V: the 1 mm step at 50.8 mm in Fig. 6 verifies the desired 1 mm resolution.",
+    "best": "Sec. V: among the three sliding-mode controllers SMC I performs best, with the more uniform step response and the smaller oscillation.",
+}
 
-def claims(results: dict) -> list[tuple[str, bool, str]]:
+
+def _step_name(s: dict) -> str:
+    return f"{s['from_mm']:.1f} → {s['to_mm']:.1f} mm"
+
+
+def claims(results: dict) -> list[tuple[str, bool, str, str, str]]:
     """The paper's claims against compare results {controller: metrics dict}:
-    (claim, passed, measured)."""
+    (claim, passed, measured, what the paper says and where, why it fails: the
+    numbers that break it, empty on a PASS)."""
+    from pneumri.trace import controller_label
+
     rows = []
     for name, limit in P2P_LIMIT_MM.items():
         m = results.get(name)
         if m is None:
             continue
-        errs = [s["final_error_mm"] for s in m["steps"]]
-        rows.append((f"{name.upper()}: final error < {FINAL_ERROR_LIMIT_MM:g} mm at every step", max(errs) < FINAL_ERROR_LIMIT_MM, f"max {max(errs):.3f} mm"))
+        label = controller_label(name)
+        steps = m["steps"]
+        errs = [s["final_error_mm"] for s in steps]
+        bad = [s for s in steps if s["final_error_mm"] >= FINAL_ERROR_LIMIT_MM]
+        rows.append((f"{label}: final error < {FINAL_ERROR_LIMIT_MM:g} mm at every step", not bad, f"max {max(errs):.3f} mm",
+                     CLAIM_SOURCES["final_error"],
+                     "; ".join(f"step {_step_name(s)} ends {s['final_error_mm']:.3f} mm from the setpoint" for s in bad)))
         p2p = m["max_p2p_oscillation_mm"]
         ok = p2p is not None and p2p < limit
-        rows.append((f"{name.upper()}: peak-to-peak oscillation before settling < {limit:g} mm", ok, f"max {_fmt(p2p)} mm"))
-        rows.append((f"{name.upper()}: every step comes to rest", m["all_settled"], f"{sum(s['settled'] for s in m['steps'])}/{len(m['steps'])} steps"))
-        small = [s for s in m["steps"] if 0.5 <= abs(s["to_mm"] - s["from_mm"]) <= 2.0]
+        over = [s for s in steps if s["p2p_oscillation_mm"] is None or s["p2p_oscillation_mm"] >= limit]
+        rows.append((f"{label}: peak-to-peak oscillation before settling < {limit:g} mm", ok, f"max {_fmt(p2p)} mm",
+                     CLAIM_SOURCES["p2p"],
+                     "" if ok else "; ".join(f"step {_step_name(s)} oscillates {_fmt(s['p2p_oscillation_mm'])} mm peak to peak (limit {limit:g} mm)" for s in over)))
+        unsettled = [s for s in steps if not s["settled"]]
+        rows.append((f"{label}: every step comes to rest", m["all_settled"], f"{len(steps) - len(unsettled)}/{len(steps)} steps",
+                     CLAIM_SOURCES["settled"],
+                     "" if m["all_settled"] else "never at rest before the next step: " + ", ".join(_step_name(s) for s in unsettled)))
+        small = [s for s in steps if 0.5 <= abs(s["to_mm"] - s["from_mm"]) <= 2.0]
         if small:
             e = small[0]["final_error_mm"]
-            rows.append((f"{name.upper()}: the 1 mm step is reached within 1 mm", e < 1.0, f"error {e:.3f} mm"))
+            rows.append((f"{label}: the 1 mm step is reached within 1 mm", e < 1.0, f"error {e:.3f} mm", CLAIM_SOURCES["one_mm"],
+                         "" if e < 1.0 else f"step {_step_name(small[0])} ends {e:.3f} mm from the setpoint"))
     if all(n in results for n in P2P_LIMIT_MM):
         p = {n: results[n]["max_p2p_oscillation_mm"] for n in P2P_LIMIT_MM}
         best = p["smc1"] is not None and all(v is None or p["smc1"] <= v for v in p.values())
-        rows.append(("SMC I has the smallest oscillation of the three", best, ", ".join(f"{k} {_fmt(v)}" for k, v in p.items())))
+        why = ""
+        if not best:
+            worst = max(results["smc1"]["steps"], key=lambda s: s["p2p_oscillation_mm"] or 0.0)
+            beaten = [n for n, v in p.items() if n != "smc1" and v is not None and (p["smc1"] is None or v < p["smc1"])]
+            why = (f"SMC I's largest oscillation, {_fmt(p['smc1'])} mm at step {_step_name(worst)}, is above "
+                   + " and ".join(f"{controller_label(n)}'s largest, {_fmt(p[n])} mm" for n in beaten))
+        rows.append(("SMC I has the smallest oscillation of the three", best,
+                     ", ".join(f"{controller_label(k)} {_fmt(v)} mm" for k, v in p.items()), CLAIM_SOURCES["best"], why))
     return rows
 
 
@@ -176,6 +219,7 @@ def cmd_compare(args) -> int:
     from pneumri.profiles import load_profile
     from pneumri.rig import load_rig
     from pneumri.simulation import simulate
+    from pneumri.trace import controller_label
 
     rig = load_rig(args.rig, args.overrides)
     profile = load_profile(args.profile, args.hold_s)
@@ -210,25 +254,30 @@ def cmd_compare(args) -> int:
         ])
         summary.to_csv(out / "metrics.csv", index=False, float_format="%.4f")
         checks = claims(results)
-        md = [f"# Controller comparison on `{rig.name}`, profile `{profile.name}`", "",
+        md = [f"# Controller comparison on `{rig.label}`, profile `{profile.name}`", "",
               "| controller | max final error [mm] | max p2p oscillation [mm] | all settled | paper: p2p < [mm] | paper: error < [mm] |",
               "|---|---|---|---|---|---|"]
         for _, r in summary.iterrows():
             claim_p2p = "" if pd.isna(r["paper_p2p_claim_mm"]) else f"{r['paper_p2p_claim_mm']:g}"
             claim_err = "" if pd.isna(r["paper_final_error_claim_mm"]) else f"{r['paper_final_error_claim_mm']:g}"
-            md.append(f"| {r['controller']} | {r['max_final_error_mm']:.3f} | {_fmt(r['max_p2p_oscillation_mm'])} | {r['all_settled']} | {claim_p2p} | {claim_err} |")
+            md.append(f"| {controller_label(r['controller'])} | {r['max_final_error_mm']:.3f} | {_fmt(r['max_p2p_oscillation_mm'])} | {r['all_settled']} | {claim_p2p} | {claim_err} |")
         md += ["", "## Per step", "", "| controller | step [mm] | final error [mm] | overshoot [mm] | p2p [mm] | settling ±1 mm [s] | settled |", "|---|---|---|---|---|---|---|"]
         for r in rows:
-            md.append(f"| {r['controller']} | {r['from_mm']:.1f} → {r['to_mm']:.1f} | {r['final_error_mm']:.3f} | {r['overshoot_mm']:.3f} | {_fmt(r['p2p_oscillation_mm'])} | {_fmt(r['settling_time_s'])} | {r['settled']} |")
+            md.append(f"| {controller_label(r['controller'])} | {r['from_mm']:.1f} → {r['to_mm']:.1f} | {r['final_error_mm']:.3f} | {r['overshoot_mm']:.3f} | {_fmt(r['p2p_oscillation_mm'])} | {_fmt(r['settling_time_s'])} | {r['settled']} |")
         md += ["", "## The paper's claims (Sec. V)", ""]
-        for claim, ok, measured in checks:
+        md += ["Each line: the result, our check, the measured numbers; under it what the paper says "
+               "(in our words, with its section) and, for a FAIL, the numbers that break the claim.", ""]
+        for claim, ok, measured, source, why in checks:
             md.append(f"- {'PASS' if ok else 'FAIL'}: {claim} ({measured})")
+            md.append(f"  - the claim: {source}")
+            if not ok:
+                md.append(f"  - why it fails: {why}")
         (out / "metrics.md").write_text("\n".join(md) + "\n")
-        plot_tracking(traces, out / "compare.png")
+        plot_tracking(traces, out / "compare.png", title=f"{rig.label}, profile {profile.name}")
     print("\n".join(md[2 : 4 + len(summary)]))
     print()
-    for claim, ok, measured in checks:
-        print(f"{'PASS' if ok else 'FAIL'}: {claim} ({measured})")
+    for claim, ok, measured, _source, why in checks:
+        print(f"{'PASS' if ok else 'FAIL'}: {claim} ({measured})" + ("" if ok else f"\n      why: {why}"))
     print(f"-> {args.out}/compare.png, metrics.md, metrics.csv, steps.csv")
     return 0
 
@@ -241,7 +290,9 @@ def cmd_sweep(args) -> int:
     from pneumri.controllers import load_controller
     from pneumri.profiles import load_profile
     from pneumri.rig import load_rig
+    from pneumri.plots import plot_sweep
     from pneumri.sweep import run_sweep
+    from pneumri.trace import controller_label
 
     rig = load_rig(args.rig, args.overrides)
     profile = load_profile(args.profile, args.hold_s)
@@ -254,7 +305,7 @@ def cmd_sweep(args) -> int:
         df.insert(0, "controller", n)
         frames.append(df)
     table = pd.concat(frames, ignore_index=True)
-    lines = [f"# Robustness sweep on `{rig.name}`, profile `{profile.name}`, factors in [{1 - args.spread:g}, {1 + args.spread:g}]", "",
+    lines = [f"# Robustness sweep on `{rig.label}`, profile `{profile.name}`, factors in [{1 - args.spread:g}, {1 + args.spread:g}]", "",
              "The controller is built for the nominal rig; mass, line delay and friction (eq. 9, all terms) are scaled.", "",
              "| controller | nominal within 1 mm | corners within 1 mm | random within 1 mm | all steps at rest (all cases) |",
              "|---|---|---|---|---|"]
@@ -262,16 +313,21 @@ def cmd_sweep(args) -> int:
         def frac(kind):
             sel = g[g["case"] == kind]
             return f"{int(sel['within_1mm'].sum())}/{len(sel)}" if len(sel) else "-"
-        lines.append(f"| {n} | {frac('nominal')} | {frac('corner')} | {frac('random')} | {int(g['all_settled'].sum())}/{len(g)} |")
+        lines.append(f"| {controller_label(n)} | {frac('nominal')} | {frac('corner')} | {frac('random')} | {int(g['all_settled'].sum())}/{len(g)} |")
     with atomic_output_dir(args.out) as out:
         table.to_csv(out / "sweep.csv", index=False, float_format="%.4f")
         cols = list(table.columns)
         rows = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
         rows += ["| " + " | ".join(f"{v:.3f}" if isinstance(v, float) else str(v) for v in r) + " |" for r in table.itertuples(index=False)]
         (out / "sweep.md").write_text("\n".join(lines + ["", "## Cases", ""] + rows) + "\n")
+        plot_sweep(table, out / "sweep.png",
+                   title=f"{rig.label}, profile {profile.name}: mass, delay, friction × [{1 - args.spread:g}, {1 + args.spread:g}]")
     print("\n".join(lines[4:]))
-    print(f"-> {args.out}/sweep.csv, sweep.md")
+    print(f"-> {args.out}/sweep.csv, sweep.md, sweep.png")
     return 0
+
+
+STEP_MODELS = ["foptd", "distributed"]
 
 
 def cmd_step_response(args) -> int:
@@ -281,22 +337,42 @@ def cmd_step_response(args) -> int:
     from pneumri import _core
     from pneumri._output import atomic_output_dir
     from pneumri.errors import InputError
+    from pneumri.line.cli import eq5_note, parse_models, read_measured, ringing_note
     from pneumri.plots import plot_step_responses
     from pneumri.rig import load_rig
 
+    models = parse_models(args.line_model, STEP_MODELS, "foptd", "--line-model")
+    if "distributed" in models and args.component != "valve+line":
+        raise InputError(f"--line-model distributed: got --component {args.component}; allowed: valve+line")
+    measured = read_measured(args.measured)
     rig = load_rig(args.rig, args.overrides)
-    t, y = _core.step_response(rig._rig, args.component, args.duration_s, args.dt_s)
-    curves = [(f"{args.component} (eq. {'1' if args.component == 'valve' else '5' if args.component == 'line' else '1 + 5'})", np.asarray(t), np.asarray(y))]
-    if args.line_model == "distributed":
-        if args.component != "valve+line":
-            raise InputError(f"--line-model distributed: got --component {args.component}; allowed: valve+line")
-        from pneumri.line.cli import distributed_valve_line_step
+    curves = []
+    for model in models:
+        if model == "distributed":
+            from pneumri.line.cli import distributed_valve_line_step
 
-        td, yd = distributed_valve_line_step(rig, args.duration_s, args.dt_s)
-        curves.insert(0, ("valve + distributed line", td, yd))
+            td, yd = distributed_valve_line_step(rig, args.duration_s, args.dt_s)
+            curves.append((model, "valve (eq. 1) + distributed line", td, yd))
+        else:
+            t, y = _core.step_response(rig._rig, args.component, args.duration_s, args.dt_s)
+            eq = {"valve": "eq. 1", "line": "eq. 5", "valve+line": "eqs. 1 + 5"}[args.component]
+            curves.append((model, f"{args.component} ({eq})", np.asarray(t), np.asarray(y)))
+    note = []
+    if args.component != "valve":
+        note.append(eq5_note(rig))
+    if "distributed" in models:
+        note.append(ringing_note(rig, rig["line.length_m"]))
+    t0 = curves[0][2]
+    table = {"t_s": t0, "response": curves[0][3]}
+    for model, _label, t, y in (curves if len(curves) > 1 else []):  # one column per model, on the first's times
+        table[f"response_{model}"] = np.interp(t0, t, y)
     with atomic_output_dir(args.out) as out:
-        label, tt, yy = curves[0]
-        pd.DataFrame({"t_s": tt, "response": yy}).to_csv(out / "step.csv", index=False, float_format="%.9g")
-        plot_step_responses(curves, out / "step.png", title=f"{args.component} step response, {rig.name}")
-    print(f"{args.component}: response at {args.duration_s} s = {curves[0][2][-1]:.4f} -> {args.out}/step.csv, step.png")
+        pd.DataFrame(table).to_csv(out / "step.csv", index=False, float_format="%.9g")
+        plot_step_responses([(label, t, y) for _m, label, t, y in curves], out / "step.png",
+                            title=f"{args.component} step response, {rig.label}",
+                            measured=None if measured is None else (f"measured ({Path(args.measured).name})", *measured),
+                            note="\n".join(note) or None)
+    for _model, label, _t, y in curves:
+        print(f"{label}: response at {args.duration_s} s = {y[-1]:.4f}")
+    print(f"-> {args.out}/step.csv, step.png")
     return 0

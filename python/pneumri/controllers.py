@@ -23,6 +23,12 @@ class ControllerConfig:
         return self._cfg.kind
 
     @property
+    def name(self) -> str:
+        """The controller's own name: a built-in's name, or a file's stem
+        (``my_smc.toml`` is "my_smc", whatever law it runs)."""
+        return self.kind if self.source == self.kind else Path(self.source).stem
+
+    @property
     def params(self) -> dict[str, Any]:
         return tomllib.loads(self._cfg.to_toml())
 

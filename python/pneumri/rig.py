@@ -52,10 +52,26 @@ class Rig:
     modified copy.
     """
 
-    def __init__(self, core: Any, source: str):
+    def __init__(self, core: Any, source: str, overrides: Iterable[str] = ()):
         self._rig = core
         self.source = source
+        #: every override applied to the base rig `source`, in order ("piston.mass_kg=0.9")
+        self.overrides = tuple(overrides)
         self._table = tomllib.loads(core.to_toml())
+
+    @property
+    def label(self) -> str:
+        """The rig as used, for titles and summaries: the base rig (a built-in
+        name or the file's stem) and every override."""
+        base = Path(self.source).stem if Path(self.source).suffix else self.source
+        return base + (f" with {', '.join(self.overrides)}" if self.overrides else "")
+
+    def provenance_toml(self) -> str:
+        """`to_toml()` under a comment header naming the base rig and every
+        override: the file still loads as a rig, and says where it came from."""
+        lines = [f"# rig as used: base {self.source!r}"]
+        lines += [f"# override: {o}" for o in self.overrides] or ["# no overrides"]
+        return "\n".join(lines) + "\n" + self.to_toml()
 
     @property
     def name(self) -> str:
@@ -78,7 +94,8 @@ class Rig:
     def with_overrides(self, overrides: Mapping[str, Any] | Iterable[str]) -> "Rig":
         from pneumri import _core
 
-        return Rig(_core.Rig(self.to_toml(), _parse_overrides(overrides)), self.source)
+        parsed = _parse_overrides(overrides)
+        return Rig(_core.Rig(self.to_toml(), parsed), self.source, self.overrides + tuple(f"{k}={v}" for k, v in parsed))
 
     def __repr__(self) -> str:
         return f"Rig(name={self.name!r}, source={self.source!r})"
@@ -116,4 +133,5 @@ def load_rig(name_or_path: str | os.PathLike | Rig = "desai2011", overrides: Map
             names = ", ".join(_core.Rig.builtin_names())
             raise InputError(f"--rig: got {source!r}; allowed: a built-in rig ({names}) or a path to a rig TOML file")
         text = _read_text(name_or_path, "--rig")
-    return Rig(_core.Rig(text, _parse_overrides(overrides)), source)
+    parsed = _parse_overrides(overrides)
+    return Rig(_core.Rig(text, parsed), source, [f"{k}={v}" for k, v in parsed])

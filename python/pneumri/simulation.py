@@ -12,15 +12,15 @@ from pneumri.rig import Rig, load_rig
 from pneumri.trace import Metrics, Trace
 
 
-def _controller(controller: Any) -> tuple[Any, str]:
-    """(object the core accepts, name for outputs)."""
+def _controller(controller: Any) -> tuple[Any, str, str | None]:
+    """(object the core accepts, name for outputs, the law it runs or None)."""
     if isinstance(controller, ControllerConfig):
-        return controller._cfg, controller.kind
+        return controller._cfg, controller.name, controller.kind
     if isinstance(controller, str) or hasattr(controller, "__fspath__"):
         cfg = load_controller(controller)
-        return cfg._cfg, cfg.kind
+        return cfg._cfg, cfg.name, cfg.kind
     if hasattr(controller, "update"):
-        return controller, getattr(controller, "name", type(controller).__name__)
+        return controller, getattr(controller, "name", type(controller).__name__), None
     raise InputError(f"controller: got {controller!r}; allowed: a built-in name, a controller file, or an object with update(t_s, measurement)")
 
 
@@ -86,14 +86,15 @@ def simulate(rig: Rig | str = "desai2011", controller: Any = "smc1", profile: Pr
 
     rig = rig if isinstance(rig, Rig) else load_rig(rig)
     profile = profile if isinstance(profile, Profile) else load_profile(profile)
-    core_controller, name = _controller(controller)
+    core_controller, name, kind = _controller(controller)
     t0 = time.perf_counter()
     if not isinstance(compensate_hysteresis, bool):
         raise InputError(f"compensate_hysteresis: got {compensate_hysteresis!r}; allowed: True or False")
     result = _core.simulate(rig._rig, core_controller, profile._profile, tissue_active(profile, tissue), compensate_hysteresis)
     wall = time.perf_counter() - t0
     metrics = Metrics.from_core(result["metrics"])
-    return Trace(result["signals"], metrics, controller=name, rig=rig.name, profile=profile, simulated_time_s=result["simulated_s"], wall_time_s=wall)
+    return Trace(result["signals"], metrics, controller=name, rig=rig.name, profile=profile, simulated_time_s=result["simulated_s"], wall_time_s=wall,
+                 controller_kind=kind, rig_label=rig.label)
 
 
 def simulate_batch(rigs: Sequence[Rig], controllers: ControllerConfig | str | Sequence[ControllerConfig | str], profile: Profile | str = "fig6", *, record: bool = False) -> list[Metrics] | list[Trace]:
@@ -130,6 +131,7 @@ def simulate_batch(rigs: Sequence[Rig], controllers: ControllerConfig | str | Se
     if not record:
         return [Metrics.from_core(r["metrics"]) for r in results]
     return [
-        Trace(r["signals"], Metrics.from_core(r["metrics"]), controller=c.kind, rig=rig.name, profile=profile, simulated_time_s=r["simulated_s"], wall_time_s=wall / max(1, len(results)))
+        Trace(r["signals"], Metrics.from_core(r["metrics"]), controller=c.name, rig=rig.name, profile=profile, simulated_time_s=r["simulated_s"], wall_time_s=wall / max(1, len(results)),
+              controller_kind=c.kind, rig_label=rig.label)
         for r, c, rig in zip(results, cfgs, rigs)
     ]

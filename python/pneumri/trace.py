@@ -3,12 +3,29 @@
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from pneumri.signals import BY_NAME, SIGNALS
+
+
+#: the paper's names of the controllers (Sec. IV): SMC I-III of eqs. (14)-(18), and the PID baseline
+PAPER_NAMES = {"smc1": "SMC I", "smc2": "SMC II", "smc3": "SMC III", "pid": "PID"}
+
+
+def controller_label(name: str, kind: str | None = None) -> str:
+    """The name a figure, title or table shows: the paper's name of a built-in
+    controller ("SMC I"), a controller file's own name with the law it runs
+    ("my_smc (SMC I)"), or a Python controller's name as it is."""
+    paper = PAPER_NAMES.get(kind) if kind else PAPER_NAMES.get(name)
+    if paper is None:
+        return name
+    if kind is None or name == kind:
+        return paper
+    return f"{name} ({paper})"
 
 
 def _mm(x: float | None) -> float | None:
@@ -28,8 +45,21 @@ class StepMetrics:
     overshoot_m: float
     p2p_oscillation_m: float
     settling_time_s: float | None
-    settling_time_fine_s: float | None
+    settling_time_0p1mm_s: float | None
     settled: bool
+
+    @property
+    def settling_time_fine_s(self) -> float | None:
+        """Deprecated alias of `settling_time_0p1mm_s` (the name JSON and CSV use)."""
+        warnings.warn("StepMetrics.settling_time_fine_s is deprecated; use settling_time_0p1mm_s", DeprecationWarning, stacklevel=2)
+        return self.settling_time_0p1mm_s
+
+    @classmethod
+    def from_core(cls, d: dict[str, Any]) -> "StepMetrics":
+        d = dict(d)
+        if "settling_time_fine_s" in d:  # the core's name for the ±0.1 mm settling time
+            d["settling_time_0p1mm_s"] = d.pop("settling_time_fine_s")
+        return cls(**d)
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON form, lengths in mm (NaN becomes null)."""
@@ -41,7 +71,7 @@ class StepMetrics:
             "overshoot_mm": _mm(self.overshoot_m),
             "p2p_oscillation_mm": _mm(self.p2p_oscillation_m),
             "settling_time_s": self.settling_time_s,
-            "settling_time_0p1mm_s": self.settling_time_fine_s,
+            "settling_time_0p1mm_s": self.settling_time_0p1mm_s,
             "settled": self.settled,
         }
 
@@ -59,7 +89,7 @@ class Metrics:
     @classmethod
     def from_core(cls, d: dict[str, Any], **extra: Any) -> "Metrics":
         return cls(
-            steps=[StepMetrics(**s) for s in d["steps"]],
+            steps=[StepMetrics.from_core(s) for s in d["steps"]],
             max_final_error_m=d["max_final_error_m"],
             max_p2p_oscillation_m=d["max_p2p_oscillation_m"],
             all_settled=d["all_settled"],
@@ -89,11 +119,16 @@ class Trace:
     (``position_mm`` ...), `plot` a Fig. 6-style figure.
     """
 
-    def __init__(self, signals: dict[str, np.ndarray], metrics: Metrics, *, controller: str, rig: str, profile: Any, simulated_time_s: float, wall_time_s: float):
+    def __init__(self, signals: dict[str, np.ndarray], metrics: Metrics, *, controller: str, rig: str, profile: Any, simulated_time_s: float, wall_time_s: float,
+                 controller_kind: str | None = None, rig_label: str | None = None):
         self.signals = {k: np.asarray(v) for k, v in signals.items()}
         self.units = {k: BY_NAME[k].unit for k in self.signals if k in BY_NAME}
         self._metrics = metrics
         self.controller = controller
+        #: the law the controller runs ("smc1" ...), None for a Python controller
+        self.controller_kind = controller_kind
+        #: the rig as used: its base and every override ("desai2011 with piston.mass_kg=0.9")
+        self.rig_label = rig_label or rig
         self.rig = rig
         self.profile = profile
         self.simulated_time_s = simulated_time_s
@@ -118,8 +153,13 @@ class Trace:
     def to_csv(self, path) -> None:
         self.to_pandas().to_csv(path, index=False, float_format="%.9g")
 
+    @property
+    def controller_label(self) -> str:
+        """The controller's name as figures show it ("SMC I", "my_smc (SMC I)")."""
+        return controller_label(self.controller, self.controller_kind)
+
     def plot(self, path=None, *, title: str | None = None, ax=None):
-        """Position and setpoint against time, with a zoomed inset of the 1 mm step."""
+        """Position and setpoint against time, with a zoom of the 1 mm step in its own panel."""
         from pneumri.plots import plot_tracking
 
         return plot_tracking([self], path=path, title=title, ax=ax)

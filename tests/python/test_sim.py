@@ -268,9 +268,9 @@ def test_compare_cli_writes_table_figure_and_claims(cli, tmp_path, capsys):
     out = tmp_path / "cmp"
     assert cli("compare", "--out", out) == 0
     text = capsys.readouterr().out
-    assert "SMC1: final error < 1 mm at every step" in text
+    assert "SMC I: final error < 1 mm at every step" in text
     md = (out / "metrics.md").read_text()
-    assert "smc1" in md and "smc2" in md and "smc3" in md and "pid" in md
+    assert all(f"| {n} |" in md for n in ("SMC I", "SMC II", "SMC III", "PID"))
     csv = pd.read_csv(out / "metrics.csv")
     assert list(csv["controller"]) == ["smc1", "smc2", "smc3", "pid"]
     assert (out / "compare.png").stat().st_size > 20_000
@@ -297,7 +297,7 @@ def test_sweep_builds_the_controller_for_the_nominal_rig(cli, tmp_path):
     assert df.loc[8, "max_final_error_mm"] != pytest.approx(known.max_final_error_m * 1e3, abs=1e-9)
     out = tmp_path / "sweep"
     assert cli("sweep", "--controllers", "smc1", "--random", "0", "--out", out) == 0
-    assert "smc1 | 1/1" in (out / "sweep.md").read_text()
+    assert "SMC I | 1/1" in (out / "sweep.md").read_text()
     assert cli("sweep", "--spread", "1.5", "--out", tmp_path / "bad") == 2
     assert not (tmp_path / "bad").exists()
 

@@ -10,23 +10,26 @@ import numpy as np
 
 def register(sub) -> None:
     p = sub.add_parser("line-response", help="closed-end pressure step response of a transmission line")
-    p.add_argument("--model", choices=["distributed", "linear", "foptd"], default="distributed",
-                   help="distributed (finite volumes), linear (Iberall/Nichols theory), foptd (eq. 5 of the rig)")
-    p.add_argument("--rig", default="desai2011", help="rig for gas properties, cells and the foptd model (default desai2011)")
-    p.add_argument("--length-m", type=float, default=9.0)
-    p.add_argument("--diameter-mm", type=float, default=3.175)
-    p.add_argument("--mean-pressure-kpa-abs", type=float, default=101.325)
-    p.add_argument("--end-volume-cm3", type=float, default=20.0)
-    p.add_argument("--step-kpa", type=float, default=1.0)
-    p.add_argument("--duration-s", type=float, default=0.6)
+    p.add_argument("--model", action="append", metavar="MODEL[,MODEL...]",
+                   help="one or more of distributed (finite volumes), linear (Iberall/Nichols theory), foptd (eq. 5 of the rig), "
+                        "comma-separated or repeated, all on one plot; the first is step.csv's response column (default: distributed)")
+    p.add_argument("--rig", default="desai2011", help="rig for gas properties, cells, the nominal pressure and the foptd model (default: desai2011)")
+    p.add_argument("--length-m", type=float, default=9.0, help="line length [m] (default: 9, the paper's)")
+    p.add_argument("--diameter-mm", type=float, default=3.175, help="line inner diameter [mm] (default: 3.175, the paper's 1/8 in)")
+    p.add_argument("--mean-pressure-kpa-abs", type=float, default=None,
+                   help="mean (operating) pressure [kPa abs] (default: the rig's nominal chamber pressure, 377 kPa abs for desai2011)")
+    p.add_argument("--end-volume-cm3", type=float, default=20.0, help="closed end volume [cm3] (default: 20, about a chamber at mid-stroke)")
+    p.add_argument("--step-kpa", type=float, default=1.0, help="inlet pressure step [kPa] (default: 1, small enough to stay linear)")
+    p.add_argument("--duration-s", type=float, default=0.6, help="simulated time [s] (default: 0.6)")
     p.add_argument("--cells", type=int, default=None, help="finite volumes per line (default: the rig's line.cells)")
-    p.add_argument("--out", required=True, help="output directory (step.csv, step.png; frequency.csv for linear)")
+    p.add_argument("--measured", metavar="FILE.csv", help="measured response to overlay: CSV with columns t_s, response (normalized to the step)")
+    p.add_argument("--out", required=True, help="output directory (step.csv, step.png; frequency.csv with linear)")
     p.set_defaults(func=cmd_line_response)
 
     p = sub.add_parser("fit-foptd", help="fit eq. (5)'s form (g s + p)/(s + p) e^(-tau s) to a step response CSV")
-    p.add_argument("csv", help="CSV with columns t_s, response (normalized to the step)")
+    p.add_argument("csv", help="CSV with columns t_s, response (normalized to the step), e.g. a step.csv of line-response")
     p.add_argument("--delay-threshold", type=float, default=None,
-                   help="take the delay as the front's arrival at this fraction of the step (e.g. 0.01) instead of the least-squares delay")
+                   help="take the delay as the front's arrival at this fraction of the step (e.g. 0.01) instead of the least-squares delay (default: least squares)")
     p.set_defaults(func=cmd_fit_foptd)
 
 
@@ -46,16 +49,75 @@ def _gas(rig):
                prandtl_number=rig["air.prandtl_number"])
 
 
+def parse_models(values: list[str] | None, allowed: list[str], default: str, flag: str) -> list[str]:
+    """Models from repeated and/or comma-separated flags (``--model foptd,linear``
+    or ``--model foptd --model linear``), in order, without repeats."""
+    from pneumri.errors import InputError
+
+    names = [n.strip() for v in (values or [default]) for n in v.split(",") if n.strip()]
+    bad = [n for n in names if n not in allowed]
+    if bad or not names:
+        raise InputError(f"{flag}: got {', '.join(bad) or repr(values)}; allowed: one or more of {', '.join(allowed)} (comma-separated or repeated)")
+    return list(dict.fromkeys(names))
+
+
+def read_measured(path: str | None):
+    """A measured step response to overlay: CSV with columns t_s and response
+    (normalized to the step), e.g. from a rig or `fit-foptd`'s input. (t, y) or None."""
+    if path is None:
+        return None
+    import pandas as pd
+
+    from pneumri.errors import InputError
+
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"--measured: got {path!r}; allowed: an existing CSV file with columns t_s, response")
+    try:
+        df = pd.read_csv(p)
+    except Exception as exc:  # a CSV pandas cannot parse is bad input, not a crash
+        raise InputError(f"--measured: {path} is not a readable CSV ({exc}); allowed: a CSV with columns t_s, response") from None
+    missing = [c for c in ("t_s", "response") if c not in df.columns]
+    if missing:
+        raise InputError(f"--measured: {path} lacks column(s) {', '.join(missing)}; allowed: columns t_s, response")
+    t = pd.to_numeric(df["t_s"], errors="coerce").to_numpy(float)
+    y = pd.to_numeric(df["response"], errors="coerce").to_numpy(float)
+    if len(t) < 2 or not (np.all(np.isfinite(t)) and np.all(np.isfinite(y))):
+        raise InputError(f"--measured: {path} needs at least 2 rows of finite numbers in t_s and response")
+    return t, y
+
+
+def eq5_note(rig) -> str:
+    """The paper's eq. (5) with the rig's values, for a figure."""
+    return (f"eq. (5): P_out/P_in = (g s + p)/(s + p) e^(-tau s), tau = {rig['line.delay_s'] * 1e3:.1f} ms, "
+            f"p = {rig['line.pole_rad_s']:g} rad/s, g = {rig['line.hf_gain']:g} (rig line.delay_s, line.pole_rad_s, line.hf_gain)")
+
+
+def ringing_note(rig, length_m: float) -> str:
+    """Why the distributed (and linear) models overshoot where eq. (5) does not."""
+    c0 = math.sqrt(rig["air.gamma"] * rig["air.gas_constant_j_kg_k"] * rig["air.temperature_k"])
+    return (f"The distributed model overshoots eq. (5): a bare {length_m:g} m line closed by a small volume rings at its "
+            f"quarter-wave frequency c0/4L = {c0 / (4 * length_m):.1f} Hz; the paper's measured line was far better damped "
+            "(valve, fittings, tube compliance are not modelled). See docs/line-model.md.")
+
+
+def nominal_abs_pa(rig) -> float:
+    """The rig's nominal chamber pressure Pn as an absolute pressure [Pa]."""
+    return rig["supply.nominal_pa"] + (rig["supply.atmospheric_pa"] if rig["supply.pressure_reference"] == "gauge" else 0.0)
+
+
 def distributed_valve_line_step(rig, duration_s: float, dt_s: float):
     """The rig's valve (eq. 1) and distributed line into the cap-side chamber at
     mid-stroke, at the nominal pressure: (t, normalized response)."""
     from pneumri import _core
 
     volume = rig["cylinder.cap_dead_volume_m3"] + rig["cylinder.cap_area_m2"] * 0.5 * rig["cylinder.stroke_m"]
-    mean = rig["supply.nominal_pa"] + (rig["supply.atmospheric_pa"] if rig["supply.pressure_reference"] == "gauge" else 0.0)
-    t, y = _core.line_step_response(rig._rig, rig["line.length_m"], rig["line.inner_diameter_m"], mean, volume,
+    t, y = _core.line_step_response(rig._rig, rig["line.length_m"], rig["line.inner_diameter_m"], nominal_abs_pa(rig), volume,
                                      1e3, duration_s, sample_dt_s=dt_s, with_valve=True)
     return np.asarray(t), np.asarray(y)
+
+
+LINE_MODELS = ["distributed", "linear", "foptd"]
 
 
 def cmd_line_response(args) -> int:
@@ -66,9 +128,9 @@ def cmd_line_response(args) -> int:
     from pneumri.plots import plot_step_responses
     from pneumri.rig import load_rig
 
+    models = parse_models(args.model, LINE_MODELS, "distributed", "--model")
     length = _check_positive("--length-m", args.length_m)
     diameter = _check_positive("--diameter-mm", args.diameter_mm) * 1e-3
-    mean = _check_positive("--mean-pressure-kpa-abs", args.mean_pressure_kpa_abs) * 1e3
     volume = _check_positive("--end-volume-cm3", args.end_volume_cm3) * 1e-6
     duration = _check_positive("--duration-s", args.duration_s)
     if args.cells is not None and args.cells < 2:
@@ -76,38 +138,54 @@ def cmd_line_response(args) -> int:
 
         raise InputError(f"--cells: got {args.cells}; allowed: an integer >= 2")
     step = args.step_kpa * 1e3
+    measured = read_measured(args.measured)
     rig = load_rig(args.rig)
+    mean = nominal_abs_pa(rig) if args.mean_pressure_kpa_abs is None else _check_positive("--mean-pressure-kpa-abs", args.mean_pressure_kpa_abs) * 1e3
     freq = None
-    if args.model == "distributed":
-        t, y = _core.line_step_response(rig._rig, length, diameter, mean, volume, step, duration, cells=args.cells)
-        t, y = np.asarray(t), np.asarray(y)
-        label = f"distributed ({args.cells or rig['line.cells']} cells)"
-    elif args.model == "linear":
-        from pneumri.line.linear import frequency_response, step_response
+    curves = []
+    for model in models:
+        if model == "distributed":
+            t, y = _core.line_step_response(rig._rig, length, diameter, mean, volume, step, duration, cells=args.cells)
+            t, y = np.asarray(t), np.asarray(y)
+            label = f"distributed ({args.cells or rig['line.cells']} cells)"
+        elif model == "linear":
+            from pneumri.line.linear import frequency_response, step_response
 
-        gas = _gas(rig)
-        t = np.linspace(0.0, duration, int(round(duration / 1e-4)) + 1)
-        y = np.real(step_response(t, length, diameter, mean, volume, gas))
-        f = np.linspace(0.1, 50.0, 500)
-        mag, phase = frequency_response(f, length, diameter, mean, volume, gas)
-        freq = pd.DataFrame({"f_hz": f, "magnitude": mag, "phase_deg": phase})
-        label = "linear theory"
-    else:
-        from pneumri.line.fit import foptd_step
+            gas = _gas(rig)
+            t = np.linspace(0.0, duration, int(round(duration / 1e-4)) + 1)
+            y = np.real(step_response(t, length, diameter, mean, volume, gas))
+            f = np.linspace(0.1, 50.0, 500)
+            mag, phase = frequency_response(f, length, diameter, mean, volume, gas)
+            freq = pd.DataFrame({"f_hz": f, "magnitude": mag, "phase_deg": phase})
+            label = "linear theory"
+        else:
+            from pneumri.line.fit import foptd_step
 
-        t = np.linspace(0.0, duration, int(round(duration / 1e-4)) + 1)
-        y = foptd_step(t, rig["line.delay_s"], rig["line.pole_rad_s"], rig["line.hf_gain"])
-        label = "eq. (5) of the rig"
+            t = np.linspace(0.0, duration, int(round(duration / 1e-4)) + 1)
+            y = foptd_step(t, rig["line.delay_s"], rig["line.pole_rad_s"], rig["line.hf_gain"])
+            label = "eq. (5) of the rig"
+        curves.append((model, label, t, y))
+    note = [eq5_note(rig)]
+    if any(m in ("distributed", "linear") for m in models):
+        note.append(ringing_note(rig, length))
+    t0 = curves[0][2]
+    table = {"t_s": t0, "response": curves[0][3]}
+    for model, _label, t, y in (curves if len(curves) > 1 else []):  # one column per model, on the first's times
+        table[f"response_{model}"] = np.interp(t0, t, y)
     with atomic_output_dir(args.out) as out:
-        pd.DataFrame({"t_s": t, "response": y}).to_csv(out / "step.csv", index=False, float_format="%.9g")
+        pd.DataFrame(table).to_csv(out / "step.csv", index=False, float_format="%.9g")
         if freq is not None:
             freq.to_csv(out / "frequency.csv", index=False, float_format="%.9g")
-        plot_step_responses([(label, t, y)], out / "step.png",
-                            title=f"{length:g} m x {diameter*1e3:g} mm line, {mean/1e3:g} kPa abs, {volume*1e6:g} cm3 end volume")
+        plot_step_responses([(label, t, y) for _m, label, t, y in curves], out / "step.png",
+                            title=f"{length:g} m x {diameter*1e3:g} mm line, {mean/1e3:.1f} kPa abs, {volume*1e6:g} cm3 end volume",
+                            measured=None if measured is None else (f"measured ({Path(args.measured).name})", *measured),
+                            note="\n".join(note))
     from pneumri.line.linear import first_crossing
 
-    print(f"{label}: arrival (10 %) {first_crossing(t, y, 0.1)*1e3:.2f} ms, half rise {first_crossing(t, y, 0.5)*1e3:.2f} ms, "
-          f"value at {duration:g} s = {y[-1]:.4f} -> {args.out}")
+    for _model, label, t, y in curves:
+        print(f"{label}: arrival (10 %) {first_crossing(t, y, 0.1)*1e3:.2f} ms, half rise {first_crossing(t, y, 0.5)*1e3:.2f} ms, "
+              f"value at {duration:g} s = {y[-1]:.4f}")
+    print(f"-> {args.out}/step.csv, step.png" + (", frequency.csv" if freq is not None else ""))
     return 0
 
 
