@@ -14,18 +14,18 @@ def _add_rig_args(p: argparse.ArgumentParser) -> None:
 
 
 def _add_profile_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--profile", default="fig6", help="fig6, insertion, or a profile file: CSV (t_s,setpoint_mm) or TOML")
+    p.add_argument("--profile", default="fig6", help="fig6, insertion, or a profile file: CSV (t_s,setpoint_mm) or TOML, see docs/profiles.md (default: fig6)")
     p.add_argument("--hold-s", type=float, default=10.0, help="for a CSV profile: hold after the last row [s] (default 10)")
 
 
 def register(sub) -> None:
     p = sub.add_parser("simulate", help="simulate a controller on a rig over a profile")
     _add_rig_args(p)
-    p.add_argument("--controller", default="smc1", help="smc1, smc2, smc3, pid, or a controller TOML file")
+    p.add_argument("--controller", default="smc1", help="smc1, smc2, smc3, pid, or a controller TOML file (default: smc1)")
     p.add_argument("--controller-set", dest="controller_overrides", action="append", default=[], metavar="KEY=VALUE", help="override a controller parameter (repeatable)")
     _add_profile_args(p)
     p.add_argument("--tissue", choices=["auto", "on", "off"], default="auto", help="the rig's [tissue] phantom in front of the needle: auto = on for --profile insertion (default)")
-    p.add_argument("--no-hysteresis-compensation", dest="compensate_hysteresis", action="store_false", help="give the controller the raw force-sensor reading instead of the one compensated with the exact hysteresis inverse")
+    p.add_argument("--no-hysteresis-compensation", dest="compensate_hysteresis", action="store_false", help="give the controller the raw force-sensor reading instead of the one compensated with the exact hysteresis inverse (default: compensated)")
     p.add_argument("--out", required=True, help="output directory (metrics.json, trace.csv, plot.png; with tissue also insertion.png, trace_no_ff.csv)")
     p.set_defaults(func=cmd_simulate)
 

@@ -40,7 +40,7 @@ def register(subparsers) -> None:
     fit = sub.add_parser("fit", help="fit a Prandtl-Ishlinskii model to input/output data",
                          description="Fit y = PI[x] to a CSV (columns input,output by default, rows in "
                                      "time order) by constrained least squares; print fit and held-out errors.")
-    fit.add_argument("data", metavar="DATA.csv")
+    fit.add_argument("data", metavar="DATA.csv", help="CSV of input/output samples in time order, e.g. examples/loading.csv")
     fit.add_argument("--operators", type=_operators, default="auto",
                      help="number of play operators, or 'auto' to choose by held-out error (default)")
     fit.add_argument("--out", metavar="MODEL.toml", required=True, help="model file to write")
@@ -56,7 +56,7 @@ def register(subparsers) -> None:
                          description="Fit the channel-to-force matrix and per-axis hysteresis "
                                      "compensation from a calibration CSV (t_s, ch0_v, ch1_v, ..., "
                                      "fx_n, fy_n, fz_n; rows in time order).")
-    cal.add_argument("data", metavar="CAL.csv")
+    cal.add_argument("data", metavar="CAL.csv", help="calibration CSV: t_s, ch<k>_v, fx_n, fy_n, fz_n, e.g. examples/calibration.csv")
     cal.add_argument("--out", metavar="SENSOR.toml", required=True, help="sensor file to write")
     cal.add_argument("--operators", type=_operators, default="auto",
                      help="play operators per axis, or 'auto' (default)")
@@ -67,8 +67,8 @@ def register(subparsers) -> None:
     conv = sub.add_parser("convert", help="convert raw channel readings to forces",
                           description="Apply a sensor file to a raw CSV (its ch<k>_v columns, optional "
                                       "t_s); write t_s (if given), fx_n, fy_n, fz_n.")
-    conv.add_argument("sensor", metavar="SENSOR.toml")
-    conv.add_argument("raw", metavar="RAW.csv")
+    conv.add_argument("sensor", metavar="SENSOR.toml", help="sensor file written by `pneumri force calibrate`")
+    conv.add_argument("raw", metavar="RAW.csv", help="raw readings: ch<k>_v columns, optional t_s")
     conv.add_argument("--out", metavar="OUT.csv", help="output CSV (default: standard output)")
     conv.set_defaults(func=cmd_convert)
 
