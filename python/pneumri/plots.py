@@ -83,7 +83,7 @@ def _tracking_axes(ax, trace, title):
     _fit_limits(ax, [t], [sp, pos])
     ax.set_xlabel("time [s]")
     ax.set_ylabel("position [mm]")
-    ax.set_title(title or f"{_label(trace)} on {getattr(trace, 'rig_label', trace.rig)}")
+    ax.set_title(title or f"{_label(trace)} on {getattr(trace, 'rig_label', trace.rig)}, profile {trace.profile.name}")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=8)
 
@@ -120,7 +120,7 @@ def plot_tracking(traces: Sequence, path=None, *, title: str | None = None, ax=N
                              gridspec_kw={"width_ratios": [3, 1]} if zoom else None)
     letters = "abcdefgh"
     for i, tr in enumerate(traces):
-        label = title if (title and n == 1) else f"({letters[i % len(letters)]}) {_label(tr)}"
+        label = title if n == 1 else f"({letters[i % len(letters)]}) {_label(tr)}"  # one trace: its own title, or the default
         _tracking_axes(axes[i, 0], tr, label)
         if zoom:
             if steps[i] is not None:
