@@ -11,18 +11,21 @@ export VIRTUAL_ENV := $(abspath $(VENV))
 all: build
 
 $(STAMP): pyproject.toml
+	@echo "==> setting up .venv: Python packages (pip; a minute or two on a fresh clone)"
 	$(PYTHON) -m venv $(VENV)
 	$(PIP) install --quiet --upgrade pip
-	$(PIP) install --quiet "maturin>=1.7,<2" numpy pandas matplotlib scipy tqdm pydicom mcap pyarrow pytest
+	$(PIP) install --progress-bar off "maturin>=1.7,<2" numpy pandas matplotlib scipy tqdm pydicom mcap pyarrow pytest
 	touch $(STAMP)
 
 install: $(STAMP)
 
 # Builds the Rust core into the venv (incremental: quick when nothing changed).
 build: $(STAMP)
-	$(VENV)/bin/maturin develop --release --quiet
+	@echo "==> building the Rust core into .venv (cargo; minutes the first time, seconds after)"
+	$(VENV)/bin/maturin develop --release
 
 demo: build
+	@echo "==> comparing SMC I, II, III and PID on the paper's rig (Fig. 6 protocol)"
 	$(VENV)/bin/pneumri compare --rig desai2011 --profile fig6 --out demo
 	@echo "figure: demo/compare.png   table: demo/metrics.md"
 
