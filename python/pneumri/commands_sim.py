@@ -361,7 +361,7 @@ def cmd_step_response(args) -> int:
     if args.component != "valve":
         note.append(eq5_note(rig))
     if "distributed" in models:
-        note.append(ringing_note(rig, rig["line.length_m"]))
+        note.append(ringing_note(rig, rig["line.length_m"], max(float(np.max(y)) for m, _l, _t, y in curves if m == "distributed")))
     t0 = curves[0][2]
     table = {"t_s": t0, "response": curves[0][3]}
     for model, _label, t, y in (curves if len(curves) > 1 else []):  # one column per model, on the first's times

@@ -83,7 +83,8 @@ def _tracking_axes(ax, trace, title):
     _fit_limits(ax, [t], [sp, pos])
     ax.set_xlabel("time [s]")
     ax.set_ylabel("position [mm]")
-    ax.set_title(title or f"{_label(trace)} on {getattr(trace, 'rig_label', trace.rig)}, profile {trace.profile.name}")
+    title = title or f"{_label(trace)} on {getattr(trace, 'rig_label', trace.rig)}, profile {trace.profile.name}"
+    ax.set_title(title, fontsize=12 if len(title) < 80 else 9)  # every override is named, so titles can grow long
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=8)
 

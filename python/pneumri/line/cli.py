@@ -93,10 +93,12 @@ def eq5_note(rig) -> str:
             f"p = {rig['line.pole_rad_s']:g} rad/s, g = {rig['line.hf_gain']:g} (rig line.delay_s, line.pole_rad_s, line.hf_gain)")
 
 
-def ringing_note(rig, length_m: float) -> str:
-    """Why the distributed (and linear) models overshoot where eq. (5) does not."""
+def ringing_note(rig, length_m: float, peak: float | None = None) -> str:
+    """Why the distributed (and linear) models overshoot where eq. (5) does not;
+    `peak` is the overshooting model's largest normalized response."""
     c0 = math.sqrt(rig["air.gamma"] * rig["air.gas_constant_j_kg_k"] * rig["air.temperature_k"])
-    return (f"The distributed model overshoots eq. (5): a bare {length_m:g} m line closed by a small volume rings at its "
+    how = f" (peak {peak:.2f} x the step)" if peak is not None and peak > 1.0 else ""
+    return (f"The distributed model overshoots eq. (5){how}: a bare {length_m:g} m line closed by a small volume rings at its "
             f"quarter-wave frequency c0/4L = {c0 / (4 * length_m):.1f} Hz; the paper's measured line was far better damped "
             "(valve, fittings, tube compliance are not modelled). See docs/line-model.md.")
 
@@ -167,7 +169,7 @@ def cmd_line_response(args) -> int:
         curves.append((model, label, t, y))
     note = [eq5_note(rig)]
     if any(m in ("distributed", "linear") for m in models):
-        note.append(ringing_note(rig, length))
+        note.append(ringing_note(rig, length, max(float(np.max(y)) for m, _l, _t, y in curves if m != "foptd")))
     t0 = curves[0][2]
     table = {"t_s": t0, "response": curves[0][3]}
     for model, _label, t, y in (curves if len(curves) > 1 else []):  # one column per model, on the first's times
