@@ -50,7 +50,7 @@ def register(sub) -> None:
     _add_rig_args(p)
     p.add_argument("--component", choices=["valve", "line", "valve+line"], default="valve+line",
                    help="valve (eq. 1), line (eq. 5) or both in series (default: valve+line)")
-    p.add_argument("--line-model", action="append", metavar="MODEL[,MODEL...]",
+    p.add_argument("--line-model", "--model", dest="line_model", action="append", metavar="MODEL[,MODEL...]",
                    help="line model(s) for the plot: foptd (eq. 5), distributed (finite volumes, valve+line only); "
                         "comma-separated or repeated, all on one plot; the first is step.csv's response column (default: foptd)")
     p.add_argument("--measured", metavar="FILE.csv", help="measured response to overlay (like Fig. 2's 'actual'): CSV with columns t_s, response (normalized to the step)")
