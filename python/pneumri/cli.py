@@ -60,6 +60,13 @@ def main(argv: list[str] | None = None) -> int:
     except RigFault as exc:
         print(f"pneumri: fault: {exc}", file=sys.stderr)
         return 1
+    except (FileNotFoundError, PermissionError, IsADirectoryError, NotADirectoryError) as exc:
+        # a path the user gave that cannot be used (the commands check theirs first; this is the net)
+        print(f"pneumri: error: {exc.filename or ''}: {exc.strerror}; allowed: an existing, readable path", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"pneumri: fault: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("pneumri: interrupted", file=sys.stderr)
         return 130

@@ -7,6 +7,8 @@ import json
 import math
 from pathlib import Path
 
+from pneumri._output import add_overwrite_flag
+
 
 def _add_rig_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rig", default="desai2011", help="built-in rig name or rig TOML file (default: desai2011)")
@@ -27,6 +29,7 @@ def register(sub) -> None:
     p.add_argument("--tissue", choices=["auto", "on", "off"], default="auto", help="the rig's [tissue] phantom in front of the needle: auto = on for --profile insertion (default)")
     p.add_argument("--no-hysteresis-compensation", dest="compensate_hysteresis", action="store_false", help="give the controller the raw force-sensor reading instead of the one compensated with the exact hysteresis inverse")
     p.add_argument("--out", required=True, help="output directory (metrics.json, trace.csv, plot.png; with tissue also insertion.png, trace_no_ff.csv)")
+    add_overwrite_flag(p)
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("compare", help="SMC I, II, III and PID side by side against the paper's claims")
@@ -34,6 +37,7 @@ def register(sub) -> None:
     _add_profile_args(p)
     p.add_argument("--controllers", default="smc1,smc2,smc3,pid", help="comma-separated controllers (default smc1,smc2,smc3,pid)")
     p.add_argument("--out", required=True, help="output directory")
+    add_overwrite_flag(p)
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("sweep", help="robustness: controller defaults on rigs with mass, delay and friction perturbed")
@@ -44,6 +48,7 @@ def register(sub) -> None:
     p.add_argument("--random", type=int, default=12, help="random interior points besides the nominal rig and the 8 corners (default 12)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="output directory (sweep.csv, sweep.md)")
+    add_overwrite_flag(p)
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("step-response", help="model step responses of the valve and line (Fig. 2)")
@@ -53,7 +58,36 @@ def register(sub) -> None:
     p.add_argument("--duration-s", type=float, default=0.3)
     p.add_argument("--dt-s", type=float, default=1e-4)
     p.add_argument("--out", required=True, help="output directory (step.csv, step.png)")
+    add_overwrite_flag(p)
     p.set_defaults(func=cmd_step_response)
+
+
+def _check_profile_flags(args) -> None:
+    """The flags every profile-running command shares (limits: docs/limits.md)."""
+    from pneumri import _checks
+
+    _checks.finite("--hold-s", args.hold_s, 0.0, _checks.HOLD_S_MAX, lo_open=True, unit="s")
+
+
+def _controller_names(text: str) -> list[str]:
+    """`--controllers a,b,...`: at least one, no repeats (each gets its own output directory)."""
+    from pneumri.errors import InputError
+
+    names = [n.strip() for n in text.split(",")]
+    if not text.strip() or any(not n for n in names):
+        raise InputError(f"--controllers: got {text!r}; allowed: a comma-separated list of controllers (smc1, smc2, smc3, pid or TOML files), no empty entries")
+    seen = set()
+    for n in names:
+        label = _run_label(n)
+        if label in seen:
+            raise InputError(f"--controllers: got {text!r}, which names {label!r} twice; allowed: each controller once")
+        seen.add(label)
+    return names
+
+
+def _run_label(name: str) -> str:
+    """The output sub-directory of one controller: its name, or a file's stem."""
+    return Path(name).stem if ("/" in name or name.endswith(".toml")) else name
 
 
 def _write_run(out: Path, trace, metrics_extra: dict) -> dict:
@@ -73,7 +107,7 @@ def _write_run(out: Path, trace, metrics_extra: dict) -> dict:
 
 
 def cmd_simulate(args) -> int:
-    from pneumri._output import atomic_output_dir
+    from pneumri._output import atomic_output_dir, check_output_dir
     from pneumri.controllers import load_controller
     from pneumri.profiles import load_profile
     from pneumri.rig import load_rig
@@ -81,6 +115,8 @@ def cmd_simulate(args) -> int:
 
     from pneumri.simulation import tissue_active
 
+    check_output_dir(args.out, args.overwrite)
+    _check_profile_flags(args)
     rig = load_rig(args.rig, args.overrides)
     profile = load_profile(args.profile, args.hold_s)
     controller = load_controller(args.controller, args.controller_overrides)
@@ -92,7 +128,7 @@ def cmd_simulate(args) -> int:
     if with_tissue:
         insertion = _insertion_runs(rig, controller, profile, trace, args.compensate_hysteresis)
         extra = {"tissue": True, "hysteresis_compensation": args.compensate_hysteresis, **insertion["metrics"]}
-    with atomic_output_dir(args.out) as out:
+    with atomic_output_dir(args.out, args.overwrite) as out:
         doc = _write_run(out, trace, extra)
         (out / "rig.toml").write_text(rig.to_toml())
         (out / "controller.toml").write_text(controller.to_toml())
@@ -170,27 +206,29 @@ def cmd_compare(args) -> int:
     import pandas as pd
     from tqdm import tqdm
 
-    from pneumri._output import atomic_output_dir
+    from pneumri._output import atomic_output_dir, check_output_dir
     from pneumri.controllers import load_controller
     from pneumri.plots import plot_tracking
     from pneumri.profiles import load_profile
     from pneumri.rig import load_rig
     from pneumri.simulation import simulate
 
+    check_output_dir(args.out, args.overwrite)
+    _check_profile_flags(args)
+    names = _controller_names(args.controllers)
     rig = load_rig(args.rig, args.overrides)
     profile = load_profile(args.profile, args.hold_s)
-    names = [n.strip() for n in args.controllers.split(",") if n.strip()]
     controllers = [load_controller(n) for n in names]
     traces = []
     for c in tqdm(controllers, desc="simulating", unit="controller", disable=None):
         traces.append(simulate(rig, c, profile))
     results = {}
     rows = []
-    with atomic_output_dir(args.out) as out:
+    with atomic_output_dir(args.out, args.overwrite) as out:
         for name, tr in zip(names, traces):
             m = tr.metrics().to_dict()
             results[tr.controller] = m
-            run_dir = out / name
+            run_dir = out / _run_label(name)
             run_dir.mkdir()
             _write_run(run_dir, tr, {})
             for s in m["steps"]:
@@ -237,15 +275,21 @@ def cmd_sweep(args) -> int:
     import pandas as pd
     from tqdm import tqdm
 
-    from pneumri._output import atomic_output_dir
+    from pneumri._output import atomic_output_dir, check_output_dir
     from pneumri.controllers import load_controller
     from pneumri.profiles import load_profile
     from pneumri.rig import load_rig
     from pneumri.sweep import run_sweep
 
+    from pneumri import _checks
+
+    check_output_dir(args.out, args.overwrite)
+    _check_profile_flags(args)
+    _checks.integer("--random", args.random, 0, _checks.SWEEP_RANDOM_MAX)
+    _checks.integer("--seed", args.seed, 0, _checks.SEED_MAX)
+    names = _controller_names(args.controllers)
     rig = load_rig(args.rig, args.overrides)
     profile = load_profile(args.profile, args.hold_s)
-    names = [n.strip() for n in args.controllers.split(",") if n.strip()]
     for n in names:
         load_controller(n)  # fail on a bad name before any work
     frames = []
@@ -263,7 +307,7 @@ def cmd_sweep(args) -> int:
             sel = g[g["case"] == kind]
             return f"{int(sel['within_1mm'].sum())}/{len(sel)}" if len(sel) else "-"
         lines.append(f"| {n} | {frac('nominal')} | {frac('corner')} | {frac('random')} | {int(g['all_settled'].sum())}/{len(g)} |")
-    with atomic_output_dir(args.out) as out:
+    with atomic_output_dir(args.out, args.overwrite) as out:
         table.to_csv(out / "sweep.csv", index=False, float_format="%.4f")
         cols = list(table.columns)
         rows = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
@@ -279,11 +323,19 @@ def cmd_step_response(args) -> int:
     import pandas as pd
 
     from pneumri import _core
-    from pneumri._output import atomic_output_dir
+    from pneumri._output import atomic_output_dir, check_output_dir
     from pneumri.errors import InputError
     from pneumri.plots import plot_step_responses
     from pneumri.rig import load_rig
 
+    from pneumri import _checks
+
+    check_output_dir(args.out, args.overwrite)
+    duration = _checks.finite("--duration-s", args.duration_s, 0.0, _checks.RESPONSE_DURATION_S_MAX, lo_open=True, unit="s")
+    _checks.finite("--dt-s", args.dt_s, _checks.DT_S_MIN, duration, unit="s")
+    if duration / args.dt_s > _checks.RESPONSE_SAMPLES_MAX:
+        raise InputError(f"--dt-s: got {args.dt_s:g} s for --duration-s {duration:g} s, {duration / args.dt_s:.3g} samples; "
+                         f"allowed: at most {_checks.RESPONSE_SAMPLES_MAX} samples (--dt-s >= {duration / _checks.RESPONSE_SAMPLES_MAX:g} s)")
     rig = load_rig(args.rig, args.overrides)
     t, y = _core.step_response(rig._rig, args.component, args.duration_s, args.dt_s)
     curves = [(f"{args.component} (eq. {'1' if args.component == 'valve' else '5' if args.component == 'line' else '1 + 5'})", np.asarray(t), np.asarray(y))]
@@ -294,7 +346,7 @@ def cmd_step_response(args) -> int:
 
         td, yd = distributed_valve_line_step(rig, args.duration_s, args.dt_s)
         curves.insert(0, ("valve + distributed line", td, yd))
-    with atomic_output_dir(args.out) as out:
+    with atomic_output_dir(args.out, args.overwrite) as out:
         label, tt, yy = curves[0]
         pd.DataFrame({"t_s": tt, "response": yy}).to_csv(out / "step.csv", index=False, float_format="%.9g")
         plot_step_responses(curves, out / "step.png", title=f"{args.component} step response, {rig.name}")

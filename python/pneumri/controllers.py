@@ -58,9 +58,11 @@ def load_controller(name_or_path: str | os.PathLike | ControllerConfig, override
         return name_or_path.with_overrides(overrides or [])
     text = _core.ControllerConfig.builtin_toml(str(name_or_path))
     if text is None:
+        from pneumri._checks import read_text
+
         path = Path(name_or_path)
-        if not path.is_file():
+        if not path.exists():
             names = ", ".join(builtin_controllers())
             raise InputError(f"--controller: got {str(name_or_path)!r}; allowed: {names}, or a path to a controller TOML file")
-        text = path.read_text()
+        text = read_text(path, "--controller", "controller TOML")
     return ControllerConfig(_core.ControllerConfig(text, _parse_overrides(overrides)), str(name_or_path))

@@ -58,13 +58,18 @@ def load_profile(name_or_path: str | os.PathLike | Profile = "fig6", hold_s: flo
     builtin = _core.Profile.builtin(str(name_or_path))
     if builtin is not None:
         return Profile(builtin)
+    from pneumri._checks import read_text
+
     path = Path(name_or_path)
-    if not path.is_file():
+    if not path.exists():
         names = ", ".join(_core.Profile.builtin_names())
         raise InputError(f"--profile: got {str(name_or_path)!r}; allowed: {names}, or a path to a .csv or .toml profile")
-    text = path.read_text()
+    text = read_text(path, "--profile", "profile (CSV or TOML)")
     if path.suffix.lower() == ".toml":
         return Profile(_core.Profile.from_toml(path.stem, text))
+    from pneumri._checks import csv_rows_match_header
+
+    csv_rows_match_header(text, f"profile {path}")
     return Profile(_core.Profile.from_csv(path.stem, text, float(hold_s)))
 
 

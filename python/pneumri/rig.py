@@ -38,10 +38,12 @@ def _toml_value(value: Any) -> str:
 
 
 def _read_text(path: str | os.PathLike, what: str) -> str:
+    from pneumri._checks import read_text
+
     p = Path(path)
-    if not p.is_file():
+    if not p.exists():
         raise InputError(f"{what}: got {str(path)!r}; allowed: a built-in name or an existing file")
-    return p.read_text()
+    return read_text(p, what, "rig TOML")
 
 
 class Rig:

@@ -33,6 +33,8 @@ def cases(spread: float, random: int, seed: int = 0) -> list[Case]:
         raise InputError(f"--spread: got {spread}; allowed: a fraction in [0, 1), e.g. 0.4 for ±40 %")
     if random < 0:
         raise InputError(f"--random: got {random}; allowed: a count >= 0")
+    if not (isinstance(seed, int) and 0 <= seed < 2**63):
+        raise InputError(f"--seed: got {seed}; allowed: an integer in [0, 2**63 - 1]")
     out = [Case(1.0, 1.0, 1.0, "nominal")]
     lo, hi = 1.0 - spread, 1.0 + spread
     out += [Case(m, d, f, "corner") for m, d, f in itertools.product((lo, hi), repeat=3)]

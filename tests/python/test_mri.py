@@ -620,7 +620,7 @@ def test_report(synth, tmp_path, capsys):
                             "--rois", EXAMPLE_ROIS, "--out", out], capsys)
     assert code == 0
     names = sorted(p.name for p in out.iterdir())
-    assert names == ["base.png", "noisy.png", "slight.png", "snr_report.csv", "snr_report.md"]
+    assert names == [".pneumri-manifest.json", "base.png", "noisy.png", "slight.png", "snr_report.csv", "snr_report.md"]
     import pandas as pd
 
     table = pd.read_csv(out / "snr_report.csv")

@@ -137,7 +137,11 @@ def test_killed_writer_leaves_a_readable_log(tmp_path):
     time.sleep(2.5)
     p.kill()
     p.wait()
-    df = pneumri.read_log(log)
+    # the log is written as a temporary sibling until the run ends (docs/outputs.md):
+    # a killed writer leaves that one, readable to its last flush, and no killed.mcap
+    assert not log.exists()
+    (partial,) = tmp_path.glob(".killed.mcap.*.tmp")
+    df = pneumri.read_log(partial)
     assert df.attrs["truncated"] or df.attrs["end"] is None
     assert len(df) > 50
 

@@ -78,11 +78,13 @@ def read(path) -> dict:
         import tomllib
     else:  # pragma: no cover
         import tomli as tomllib
+    from pneumri._checks import read_text
+
     p = Path(path)
+    if not p.exists():
+        raise InputError(f"{p}: got a missing file; allowed: an existing TOML file")
+    text = read_text(p, str(p), "TOML")
     try:
-        with p.open("rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise InputError(f"{p}: got a missing file; allowed: an existing TOML file") from None
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{p}: not valid TOML: {exc}") from None

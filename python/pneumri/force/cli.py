@@ -44,6 +44,7 @@ def register(subparsers) -> None:
     fit.add_argument("--operators", type=_operators, default="auto",
                      help="number of play operators, or 'auto' to choose by held-out error (default)")
     fit.add_argument("--out", metavar="MODEL.toml", required=True, help="model file to write")
+    fit.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     fit.add_argument("--input-column", default="input", help="input column (default: input)")
     fit.add_argument("--output-column", default="output", help="output column (default: output)")
     fit.add_argument("--holdout", type=_fraction, default=0.3,
@@ -58,6 +59,7 @@ def register(subparsers) -> None:
                                      "fx_n, fy_n, fz_n; rows in time order).")
     cal.add_argument("data", metavar="CAL.csv")
     cal.add_argument("--out", metavar="SENSOR.toml", required=True, help="sensor file to write")
+    cal.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     cal.add_argument("--operators", type=_operators, default="auto",
                      help="play operators per axis, or 'auto' (default)")
     cal.add_argument("--holdout", type=_fraction, default=0.3,
@@ -70,6 +72,7 @@ def register(subparsers) -> None:
     conv.add_argument("sensor", metavar="SENSOR.toml")
     conv.add_argument("raw", metavar="RAW.csv")
     conv.add_argument("--out", metavar="OUT.csv", help="output CSV (default: standard output)")
+    conv.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     conv.set_defaults(func=cmd_convert)
 
 
@@ -77,8 +80,10 @@ def cmd_fit(args) -> int:
     from pneumri._output import atomic_output_file
     from pneumri.force import _toml
     from pneumri.force.identify import fit_pi
+    from pneumri._output import check_output_file
     from pneumri.force.sensor import numeric_column, read_csv
 
+    check_output_file(args.out, args.overwrite)
     source = Path(args.data).name
     df = read_csv(args.data, (args.input_column, args.output_column), source)
     x = numeric_column(df, args.input_column, source)
@@ -108,7 +113,7 @@ def cmd_fit(args) -> int:
             },
         },
     }
-    with atomic_output_file(args.out) as tmp:
+    with atomic_output_file(args.out, args.overwrite) as tmp:
         _toml.write(tmp, doc)
     if len(res.candidates) > 1:
         print("operators  fit_rmse      holdout_rmse")
@@ -122,10 +127,12 @@ def cmd_fit(args) -> int:
 
 
 def cmd_calibrate(args) -> int:
+    from pneumri._output import check_output_file
     from pneumri.force.sensor import calibrate_csv, save_sensor
 
+    check_output_file(args.out, args.overwrite)
     model = calibrate_csv(args.data, operators=args.operators, holdout=args.holdout)
-    save_sensor(model, args.out)
+    save_sensor(model, args.out, overwrite=args.overwrite)
     print(f"{len(model.channels)} channels ({', '.join(model.channels)}), {model.n_rows} rows "
           f"({model.n_fit} for fitting)")
     print("axis   operators  linear_rmse_n  fit_rmse_n  holdout_rmse_n")
@@ -139,9 +146,11 @@ def cmd_convert(args) -> int:
     import numpy as np
     import pandas as pd
 
-    from pneumri._output import atomic_output_file
+    from pneumri._output import atomic_output_file, check_output_file
     from pneumri.force.sensor import AXES, TIME_COLUMN, load_sensor, numeric_column, read_csv
 
+    if args.out:
+        check_output_file(args.out, args.overwrite)
     sensor = load_sensor(args.sensor)
     source = Path(args.raw).name
     df = read_csv(args.raw, tuple(sensor.channels), source)
@@ -154,7 +163,7 @@ def cmd_convert(args) -> int:
     if TIME_COLUMN in df.columns:
         out.insert(0, TIME_COLUMN, numeric_column(df, TIME_COLUMN, source))
     if args.out:
-        with atomic_output_file(args.out) as tmp:
+        with atomic_output_file(args.out, args.overwrite) as tmp:
             out.to_csv(tmp, index=False, float_format="%.9g")
         print(f"wrote {args.out} ({len(out)} rows)")
     else:

@@ -53,12 +53,18 @@ def read_csv(path: str | Path, required: tuple[str, ...] = (), source: str | Non
 
     p = Path(path)
     source = source or p.name
+    import io
+
+    from pneumri._checks import csv_rows_match_header, read_text
+
+    if not p.exists():
+        raise InputError(f"{p}: got a missing file; allowed: an existing CSV file")
+    text = read_text(p, str(p), "CSV")
+    csv_rows_match_header(text, str(p))
     try:
-        df = pd.read_csv(p)
-    except FileNotFoundError:
-        raise InputError(f"{p}: got a missing file; allowed: an existing CSV file") from None
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        raise InputError(f"{p}: not a readable CSV file: {exc}") from None
+        df = pd.read_csv(io.StringIO(text))
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, ValueError) as exc:
+        raise InputError(f"{p}: not a readable CSV file ({str(exc).strip()}); allowed: a CSV file with a header row and one value per column in each row") from None
     df.columns = [str(c).strip() for c in df.columns]
     for col in required:
         if col not in df.columns:
@@ -319,10 +325,10 @@ def load_sensor(path: str | Path) -> SensorModel:
     return SensorModel.from_dict(_toml.read(path), Path(path).name)
 
 
-def save_sensor(model: SensorModel, path: str | Path) -> None:
-    """Writes a sensor file (atomically)."""
+def save_sensor(model: SensorModel, path: str | Path, overwrite: bool = False) -> None:
+    """Writes a sensor file (atomically); an existing file is replaced only with `overwrite`."""
     from pneumri._output import atomic_output_file
     from pneumri.force import _toml
 
-    with atomic_output_file(path) as tmp:
+    with atomic_output_file(path, overwrite) as tmp:
         _toml.write(tmp, model.to_dict())

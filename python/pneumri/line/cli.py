@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pneumri._output import add_overwrite_flag
+
 
 def register(sub) -> None:
     p = sub.add_parser("line-response", help="closed-end pressure step response of a transmission line")
@@ -21,6 +23,7 @@ def register(sub) -> None:
     p.add_argument("--duration-s", type=float, default=0.6)
     p.add_argument("--cells", type=int, default=None, help="finite volumes per line (default: the rig's line.cells)")
     p.add_argument("--out", required=True, help="output directory (step.csv, step.png; frequency.csv for linear)")
+    add_overwrite_flag(p)
     p.set_defaults(func=cmd_line_response)
 
     p = sub.add_parser("fit-foptd", help="fit eq. (5)'s form (g s + p)/(s + p) e^(-tau s) to a step response CSV")
@@ -62,21 +65,32 @@ def cmd_line_response(args) -> int:
     import pandas as pd
 
     from pneumri import _core
-    from pneumri._output import atomic_output_dir
+    from pneumri import _checks
+    from pneumri._output import atomic_output_dir, check_output_dir
+    from pneumri.errors import InputError
     from pneumri.plots import plot_step_responses
     from pneumri.rig import load_rig
 
-    length = _check_positive("--length-m", args.length_m)
-    diameter = _check_positive("--diameter-mm", args.diameter_mm) * 1e-3
-    mean = _check_positive("--mean-pressure-kpa-abs", args.mean_pressure_kpa_abs) * 1e3
-    volume = _check_positive("--end-volume-cm3", args.end_volume_cm3) * 1e-6
-    duration = _check_positive("--duration-s", args.duration_s)
-    if args.cells is not None and args.cells < 2:
-        from pneumri.errors import InputError
-
-        raise InputError(f"--cells: got {args.cells}; allowed: an integer >= 2")
-    step = args.step_kpa * 1e3
+    check_output_dir(args.out, args.overwrite)
+    length = _checks.finite("--length-m", args.length_m, 0.0, _checks.LINE_LENGTH_M_MAX, lo_open=True, unit="m")
+    diameter = _checks.finite("--diameter-mm", args.diameter_mm, *_checks.LINE_DIAMETER_MM, unit="mm") * 1e-3
+    mean = _checks.finite("--mean-pressure-kpa-abs", args.mean_pressure_kpa_abs, *_checks.MEAN_PRESSURE_KPA_ABS, unit="kPa") * 1e3
+    volume = _checks.finite("--end-volume-cm3", args.end_volume_cm3, 0.0, _checks.END_VOLUME_CM3_MAX, lo_open=True, unit="cm3") * 1e-6
+    duration = _checks.finite("--duration-s", args.duration_s, 0.0, _checks.RESPONSE_DURATION_S_MAX, lo_open=True, unit="s")
+    if args.cells is not None:
+        _checks.integer("--cells", args.cells, 2, _checks.CELLS_MAX)
+    # the absolute pressure after the step must stay positive: at most -90 % of the mean
+    step_kpa = _checks.finite("--step-kpa", args.step_kpa, -0.9 * mean / 1e3, _checks.STEP_KPA_MAX, unit="kPa")
+    if step_kpa == 0.0:
+        raise InputError("--step-kpa: got 0; allowed: a non-zero step (the response is normalized to it)")
+    step = step_kpa * 1e3
     rig = load_rig(args.rig)
+    if args.model == "distributed":
+        cells = args.cells or rig["line.cells"]
+        work = cells * rig["simulation.substep_hz"] * duration
+        if work > _checks.LINE_CELL_STEPS_MAX:
+            raise InputError(f"--duration-s/--cells: got {duration:g} s with {cells} cells at {rig['simulation.substep_hz']:g} Hz, "
+                             f"{work:.3g} cell steps; allowed: at most {_checks.LINE_CELL_STEPS_MAX:.0e} (shorten --duration-s or use fewer --cells)")
     freq = None
     if args.model == "distributed":
         t, y = _core.line_step_response(rig._rig, length, diameter, mean, volume, step, duration, cells=args.cells)
@@ -98,7 +112,7 @@ def cmd_line_response(args) -> int:
         t = np.linspace(0.0, duration, int(round(duration / 1e-4)) + 1)
         y = foptd_step(t, rig["line.delay_s"], rig["line.pole_rad_s"], rig["line.hf_gain"])
         label = "eq. (5) of the rig"
-    with atomic_output_dir(args.out) as out:
+    with atomic_output_dir(args.out, args.overwrite) as out:
         pd.DataFrame({"t_s": t, "response": y}).to_csv(out / "step.csv", index=False, float_format="%.9g")
         if freq is not None:
             freq.to_csv(out / "frequency.csv", index=False, float_format="%.9g")
@@ -112,19 +126,18 @@ def cmd_line_response(args) -> int:
 
 
 def cmd_fit_foptd(args) -> int:
-    import pandas as pd
-
     from pneumri.errors import InputError
     from pneumri.line.fit import fit_foptd
 
+    from pneumri.force.sensor import numeric_column, read_csv
+
     path = Path(args.csv)
-    if not path.is_file():
+    if not path.exists():
         raise InputError(f"csv: got {args.csv!r}; allowed: an existing CSV file with columns t_s, response")
-    df = pd.read_csv(path)
-    missing = [c for c in ("t_s", "response") if c not in df.columns]
-    if missing:
-        raise InputError(f"csv: {args.csv} lacks column(s) {', '.join(missing)}; allowed: columns t_s, response")
-    fit = fit_foptd(df["t_s"].to_numpy(float), df["response"].to_numpy(float), delay_threshold=args.delay_threshold)
+    if args.delay_threshold is not None and not (math.isfinite(args.delay_threshold) and 0.0 < args.delay_threshold < 0.5):
+        raise InputError(f"--delay-threshold: got {args.delay_threshold}; allowed: a fraction of the step in (0, 0.5), e.g. 0.01")
+    df = read_csv(path, ("t_s", "response"), path.name)
+    fit = fit_foptd(numeric_column(df, "t_s", path.name), numeric_column(df, "response", path.name), delay_threshold=args.delay_threshold)
     print(f"delay      {fit.delay_s*1e3:9.3f} ± {fit.delay_std_s*1e3:.3f} ms")
     print(f"pole       {fit.pole_rad_s:9.3f} ± {fit.pole_std_rad_s:.3f} rad/s")
     print(f"hf gain    {fit.hf_gain:9.4f} ± {fit.hf_gain_std:.4f}")

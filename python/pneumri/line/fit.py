@@ -91,9 +91,10 @@ def fit_foptd(t_s, response, delay_threshold: float | None = None) -> FoptdFit:
         raise InputError("t_s/response: got a non-finite value; allowed: finite numbers")
     if np.any(np.diff(t) <= 0):
         raise InputError("t_s: got times that do not increase; allowed: strictly increasing times")
+    _check_is_step(y)
 
     if delay_threshold is not None:
-        return _fit_with_front_delay(t, y, float(delay_threshold))
+        return _check_fit(_fit_with_front_delay(t, y, float(delay_threshold)), y)
 
     span = float(t[-1] - t[0])
     p_lo, p_hi = 1e-3 / span, 1e3 / float(np.min(np.diff(t)))
@@ -136,7 +137,7 @@ def fit_foptd(t_s, response, delay_threshold: float | None = None) -> FoptdFit:
     g = 1.0 - b * eh
     dg = np.array([b * h * eh, -eh])  # ∂g/∂p, ∂g/∂B
     g_var = float(dg @ cov @ dg) + (b * p * eh * tau_std) ** 2
-    return FoptdFit(
+    return _check_fit(FoptdFit(
         delay_s=tau,
         pole_rad_s=p,
         hf_gain=float(g),
@@ -144,7 +145,46 @@ def fit_foptd(t_s, response, delay_threshold: float | None = None) -> FoptdFit:
         pole_std_rad_s=float(np.sqrt(abs(cov[0, 0]))),
         hf_gain_std=float(np.sqrt(abs(g_var))),
         rms_residual=float(np.sqrt(np.mean(r_all * r_all))),
-    )
+    ), y)
+
+
+#: a normalised step response starts at 0 and ends at 1; a measured one within
+#: this much of the step (noise, a slightly early sample, a small drift)
+STEP_LEVEL_TOLERANCE = 0.2
+#: the fitted model must explain at least this fraction of the data's variance
+#: about its mean: a ringing distributed line still gets ~0.6 (its reflections
+#: are what eq. (5) leaves out), noise around a level gets ~0
+MIN_EXPLAINED_VARIANCE = 0.25
+
+
+def _check_is_step(y: np.ndarray) -> None:
+    """Refuses data that is not a normalised step response: no step, the wrong
+    sign, or not starting at 0 / ending at 1 -- the reason in the message."""
+    tail = y[-max(3, y.size // 10):]
+    start, end = float(y[0]), float(np.median(tail))
+    allowed = "a step response normalised to the step: 0 before it, 1 at the end"
+    if abs(end - start) < STEP_LEVEL_TOLERANCE:
+        raise InputError(f"response: got no step (it starts at {start:.3g} and ends at {end:.3g}); allowed: {allowed}")
+    if end < start:
+        raise InputError(f"response: got a falling response ({start:.3g} -> {end:.3g}), a step of the wrong sign; allowed: {allowed} "
+                         "(divide a negative step's response by the step)")
+    if abs(start) > STEP_LEVEL_TOLERANCE or abs(end - 1.0) > STEP_LEVEL_TOLERANCE:
+        raise InputError(f"response: got a response from {start:.3g} to {end:.3g}; allowed: {allowed} "
+                         f"(within {STEP_LEVEL_TOLERANCE:g}; subtract the initial value and divide by the step)")
+
+
+def _check_fit(fit: FoptdFit, y: np.ndarray) -> FoptdFit:
+    if not (np.isfinite(fit.pole_rad_s) and fit.pole_rad_s > 0.0):
+        raise InputError(f"response: the fitted pole is {fit.pole_rad_s:.3g} rad/s, not a stable first-order rise; allowed: {_STEP}")
+    total = float(np.mean((y - y.mean()) ** 2))
+    explained = 1.0 - fit.rms_residual**2 / total if total > 0 else 0.0
+    if not explained >= MIN_EXPLAINED_VARIANCE:
+        raise InputError(f"response: the model (g s + p)/(s + p) e^(-tau s) explains {explained:.2f} of the data's variance "
+                         f"(allowed: >= {MIN_EXPLAINED_VARIANCE:g}); the data is not a first-order-plus-delay step response (noise?)")
+    return fit
+
+
+_STEP = "a step response normalised to the step: 0 before it, 1 at the end"
 
 
 def _fit_with_front_delay(t: np.ndarray, y: np.ndarray, level: float) -> FoptdFit:

@@ -93,6 +93,8 @@ def register(subparsers) -> None:
                    help="condition image (file or series folder)")
     r.add_argument("--rois", required=True, metavar="ROIS.toml", help="TOML file of named regions")
     r.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    r.add_argument("--overwrite", action="store_true",
+                   help="replace pneumri's own earlier report in --out (files it did not write are never touched)")
     r.add_argument("--signal-name", metavar="NAME", help="signal region name in --rois")
     r.add_argument("--noise-name", metavar="NAME", help="noise region name in --rois")
     r.add_argument("--noise-estimate", choices=("sd", "mean"), default="sd",
@@ -119,6 +121,11 @@ def _check_min_pixels(n: int) -> int:
     if n < 1:
         raise InputError(f"--min-pixels: {n} is not allowed (allowed: 1 or more)")
     return n
+
+
+def _check_frame(flag: str, n: int | None) -> None:
+    if n is not None and n < 0:
+        raise InputError(f"--{flag}: got {n}; allowed: a frame number >= 0 (0 is the first frame)")
 
 
 def _regions_for_snr(args, need_noise: bool):
@@ -153,6 +160,8 @@ def _cmd_snr(args) -> int:
     from pneumri.mri.snr import snr_difference, snr_single
 
     min_pixels = _check_min_pixels(args.min_pixels)
+    _check_frame("frame", args.frame)
+    _check_frame("frame2", args.frame2)
     if args.method == "single":
         if args.image2 is not None:
             raise InputError(f"IMAGE2: {args.image2} given but --method single uses one image "
@@ -193,7 +202,11 @@ def _cmd_report(args) -> int:
     from pneumri.mri.regions import load_regions
     from pneumri.mri.report import write_report
 
+    from pneumri._output import check_output_dir
+
+    check_output_dir(args.out, args.overwrite)
     min_pixels = _check_min_pixels(args.min_pixels)
+    _check_frame("frame", args.frame)
     rs = load_regions(args.rois)
     if args.signal_name:
         rs = dataclasses.replace(rs, signal=args.signal_name)
@@ -206,7 +219,7 @@ def _cmd_report(args) -> int:
             raise InputError(f"--labels: {args.labels!r} has an empty label")
     report = write_report(args.baseline, args.conditions, rs, args.out,
                           noise_estimate=args.noise_estimate, threshold_pct=args.threshold,
-                          frame=args.frame, labels=labels, min_pixels=min_pixels)
+                          frame=args.frame, labels=labels, min_pixels=min_pixels, overwrite=args.overwrite)
     if args.json:
         print(json.dumps(report.to_dict(), indent=2))
     else:

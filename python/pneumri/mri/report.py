@@ -152,6 +152,7 @@ def write_report(
     frame: int = 0,
     labels: Sequence[str] | None = None,
     min_pixels: int = DEFAULT_MIN_PIXELS,
+    overwrite: bool = False,
 ) -> Report:
     """Measure the baseline and each condition and write the report folder.
 
@@ -194,7 +195,7 @@ def write_report(
     names = _labels(paths, labels)
     roles = {regions.signal: "signal", regions.noise: "noise"}
     rows: list[ReportRow] = []
-    with atomic_output_dir(out_dir) as tmp:
+    with atomic_output_dir(out_dir, overwrite, what="out_dir") as tmp:
         base_result: SNRResult | None = None
         for k, (path, label) in enumerate(zip(paths, names)):
             field_name = "--baseline" if k == 0 else "CONDITION"

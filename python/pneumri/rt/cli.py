@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -25,6 +26,7 @@ def register(sub) -> None:
     p.add_argument("--hold-s", type=float, default=10.0, help="for a CSV profile: hold after the last row [s]")
     p.add_argument("--duration-s", type=float, help="cut the profile short after this many seconds")
     p.add_argument("--log", help="MCAP log file to write")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --log file")
     p.add_argument("--fault", action="append", default=[], metavar="NAME@T_S[:PARAM]", help="(self-started virtual rig) inject a fault at plant time T_S: encoder_glitch, encoder_frozen, drop_replies, valve_stuck, nonfinite_force, encoder_offset")
     p.add_argument("--no-status", action="store_true", help="no live status line")
     p.add_argument("--json", action="store_true", help="print the run report as JSON")
@@ -48,6 +50,7 @@ def register(sub) -> None:
     q.add_argument("file")
     q.add_argument("--format", choices=["csv", "parquet"], default="csv")
     q.add_argument("--out", required=True)
+    q.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     q.set_defaults(func=cmd_log_export)
 
 
@@ -64,6 +67,12 @@ def _parse_fault(spec: str) -> tuple[str, float, float]:
         raise InputError(f"--fault: got {spec!r}; allowed: NAME@T_S[:PARAM] with NAME one of {', '.join(names)}") from None
     if name not in names:
         raise InputError(f"--fault: got {name!r}; allowed: one of {', '.join(names)}")
+    from pneumri import _checks
+
+    if not (math.isfinite(t) and 0.0 <= t <= _checks.FAULT_T_S_MAX):
+        raise InputError(f"--fault: got {spec!r}, time {at!r}; allowed: NAME@T_S with T_S a plant time in [0, {_checks.FAULT_T_S_MAX:g}] s")
+    if param and not math.isfinite(value):
+        raise InputError(f"--fault: got {spec!r}, parameter {param!r}; allowed: a finite number after the ':'")
     return name, t, value
 
 
@@ -71,8 +80,11 @@ def cmd_virtual_rig(args) -> int:
     from pneumri import _core
     from pneumri.rig import load_rig
 
-    rig = load_rig(args.rig, args.overrides)
+    from pneumri import _checks
+
+    _checks.address("--address", args.address, allow_port_zero=True)
     faults = [_parse_fault(f) for f in args.fault]
+    rig = load_rig(args.rig, args.overrides)
     server = _core.VirtualRig(rig._rig, args.address)
     for name, t, param in faults:
         server.plan_fault(name, t, param)
@@ -178,16 +190,39 @@ def _has(rig, key: str) -> bool:
         return False
 
 
+def _check_run_flags(args) -> None:
+    """Every flag of `run` checked before a rig is touched (exit 2, not a run fault)."""
+    from pneumri import _checks
+    from pneumri._output import check_output_file
+
+    if args.address is not None:
+        _checks.address("--address", args.address)
+    for spec in args.fault:
+        _parse_fault(spec)
+    _checks.finite("--hold-s", args.hold_s, 0.0, _checks.HOLD_S_MAX, lo_open=True, unit="s")
+    if args.duration_s is not None:
+        _checks.finite("--duration-s", args.duration_s, 0.0, _checks.RUN_DURATION_S_MAX, lo_open=True, unit="s")
+    if args.log is not None:
+        check_output_file(args.log, args.overwrite, "--log")
+
+
 def cmd_run(args) -> int:
+    from pneumri._output import atomic_output_file
     from pneumri.rig import load_rig
 
+    _check_run_flags(args)
     rig = load_rig(args.rig, args.overrides)
     if args.address and args.fault:
         raise InputError("--fault: with --address the rig is not started here; pass --fault to `pneumri virtual-rig`")
+    controller = args.controller if not args.controller_overrides else _ctrl(args)
+    profile = _profile(args)
+    # the log is written to a temporary sibling and renamed when the run ends, fault or not
+    log_file = atomic_output_file(args.log, args.overwrite, "--log") if args.log else contextlib.nullcontext(None)
     try:
-        report = run(rig, args.controller if not args.controller_overrides else _ctrl(args), _profile(args),
-                     backend=args.backend, address=args.address, log=args.log, duration_s=args.duration_s,
-                     faults=args.fault, status=not args.no_status and not args.json)
+        with log_file as log_tmp:
+            report = run(rig, controller, profile,
+                         backend=args.backend, address=args.address, log=log_tmp, duration_s=args.duration_s,
+                         faults=args.fault, status=not args.no_status and not args.json)
     except RuntimeError as exc:
         if isinstance(exc, RigFault):
             raise
@@ -259,11 +294,12 @@ def _clean(o):
 
 
 def cmd_log_export(args) -> int:
-    from pneumri._output import atomic_output_file
+    from pneumri._output import atomic_output_file, check_output_file
     from pneumri.rt.log import read_log
 
+    check_output_file(args.out, args.overwrite)
     df = read_log(args.file)
-    with atomic_output_file(args.out) as tmp:
+    with atomic_output_file(args.out, args.overwrite) as tmp:
         if args.format == "csv":
             df.to_csv(tmp, index=False, float_format="%.9g")
         else:
