@@ -115,3 +115,15 @@ def csv_rows_match_header(text: str, what: str) -> None:
             continue
         if len(row) != header_fields:
             raise InputError(f"{what} line {lineno}: got {len(row)} fields ({','.join(row)!r}); allowed: {header_fields} fields, one per header column")
+
+
+def from_file(exc: Exception, what: str, path: str | None, allowed: str) -> InputError:
+    """The core's error about the content of a file, with the file named and,
+    where the core's message does not say it (a TOML syntax error, a missing
+    key), what is allowed."""
+    msg = str(exc)
+    if "allowed" not in msg:
+        msg += f"; allowed: {allowed}"
+    if path is not None and str(path) not in msg:
+        msg = f"{what} {path}: {msg}"
+    return InputError(msg)

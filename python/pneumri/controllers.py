@@ -65,4 +65,12 @@ def load_controller(name_or_path: str | os.PathLike | ControllerConfig, override
             names = ", ".join(builtin_controllers())
             raise InputError(f"--controller: got {str(name_or_path)!r}; allowed: {names}, or a path to a controller TOML file")
         text = read_text(path, "--controller", "controller TOML")
-    return ControllerConfig(_core.ControllerConfig(text, _parse_overrides(overrides)), str(name_or_path))
+        source = str(name_or_path)
+    else:
+        source = None
+    try:
+        return ControllerConfig(_core.ControllerConfig(text, _parse_overrides(overrides)), str(name_or_path))
+    except InputError as exc:
+        from pneumri._checks import from_file
+
+        raise from_file(exc, "--controller", source, "a controller file with `kind` and every parameter of docs/controllers.md (controllers/smc1.toml is one)") from None

@@ -65,12 +65,17 @@ def load_profile(name_or_path: str | os.PathLike | Profile = "fig6", hold_s: flo
         names = ", ".join(_core.Profile.builtin_names())
         raise InputError(f"--profile: got {str(name_or_path)!r}; allowed: {names}, or a path to a .csv or .toml profile")
     text = read_text(path, "--profile", "profile (CSV or TOML)")
-    if path.suffix.lower() == ".toml":
-        return Profile(_core.Profile.from_toml(path.stem, text))
-    from pneumri._checks import csv_rows_match_header
+    from pneumri._checks import csv_rows_match_header, from_file
 
-    csv_rows_match_header(text, f"profile {path}")
-    return Profile(_core.Profile.from_csv(path.stem, text, float(hold_s)))
+    try:
+        if path.suffix.lower() == ".toml":
+            return Profile(_core.Profile.from_toml(path.stem, text))
+        csv_rows_match_header(text, f"profile {path}")
+        return Profile(_core.Profile.from_csv(path.stem, text, float(hold_s)))
+    except InputError as exc:
+        allowed = ("a TOML profile: end_s = T and [[step]] tables with t_s and setpoint_mm" if path.suffix.lower() == ".toml"
+                   else "a CSV profile with the header t_s,setpoint_mm and one row per step")
+        raise from_file(exc, "--profile", str(name_or_path), allowed) from None
 
 
 def step_profile(from_mm: float, to_mm: float, t_step_s: float = 0.5, end_s: float = 5.0) -> Profile:

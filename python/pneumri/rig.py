@@ -118,4 +118,12 @@ def load_rig(name_or_path: str | os.PathLike | Rig = "desai2011", overrides: Map
             names = ", ".join(_core.Rig.builtin_names())
             raise InputError(f"--rig: got {source!r}; allowed: a built-in rig ({names}) or a path to a rig TOML file")
         text = _read_text(name_or_path, "--rig")
-    return Rig(_core.Rig(text, _parse_overrides(overrides)), source)
+        path = source
+    else:
+        path = None
+    try:
+        return Rig(_core.Rig(text, _parse_overrides(overrides)), source)
+    except InputError as exc:
+        from pneumri._checks import from_file
+
+        raise from_file(exc, "--rig", path, "a complete rig file, every table and key of docs/rig.md (rigs/desai2011.toml is one)") from None

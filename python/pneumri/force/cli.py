@@ -149,7 +149,7 @@ def cmd_convert(args) -> int:
     from pneumri._output import atomic_output_file, check_output_file
     from pneumri.force.sensor import AXES, TIME_COLUMN, load_sensor, numeric_column, read_csv
 
-    if args.out:
+    if args.out is not None:
         check_output_file(args.out, args.overwrite)
     sensor = load_sensor(args.sensor)
     source = Path(args.raw).name
@@ -162,7 +162,7 @@ def cmd_convert(args) -> int:
     out = pd.DataFrame(forces, columns=list(AXES))
     if TIME_COLUMN in df.columns:
         out.insert(0, TIME_COLUMN, numeric_column(df, TIME_COLUMN, source))
-    if args.out:
+    if args.out is not None:
         with atomic_output_file(args.out, args.overwrite) as tmp:
             out.to_csv(tmp, index=False, float_format="%.9g")
         print(f"wrote {args.out} ({len(out)} rows)")

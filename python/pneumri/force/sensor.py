@@ -184,14 +184,21 @@ class SensorModel:
         for key in ("channels", "matrix_n_per_v", "offset_n", "hysteresis"):
             if key not in data:
                 raise input_error(f"{source}: {key}", "missing", "present (see docs/force.md)")
-        channels = [str(c) for c in data["channels"]]
-        matrix = np.asarray(data["matrix_n_per_v"], dtype=float)
-        offset = np.asarray(data["offset_n"], dtype=float)
-        if matrix.shape != (3, len(channels)) or not np.all(np.isfinite(matrix)):
+        if not isinstance(data["channels"], list) or not all(isinstance(c, str) for c in data["channels"]):
+            raise input_error(f"{source}: channels", repr(data["channels"])[:60], "a list of channel names, e.g. [\"ch0_v\", \"ch1_v\"]")
+        channels = list(data["channels"])
+        matrix = _float_array(data["matrix_n_per_v"], f"{source}: matrix_n_per_v", f"3 rows of {len(channels)} finite numbers")
+        offset = _float_array(data["offset_n"], f"{source}: offset_n", "3 finite numbers")
+        if matrix.shape != (3, len(channels)):
             raise input_error(f"{source}: matrix_n_per_v", f"shape {matrix.shape}",
                               f"3 rows of {len(channels)} finite numbers")
-        if offset.shape != (3,) or not np.all(np.isfinite(offset)):
+        if offset.shape != (3,):
             raise input_error(f"{source}: offset_n", f"shape {offset.shape}", "3 finite numbers")
+        for name, arr in (("matrix_n_per_v", matrix), ("offset_n", offset)):
+            bad = np.argwhere(~np.isfinite(arr))
+            if bad.size:
+                at = ", ".join(str(int(i)) for i in bad[0])
+                raise input_error(f"{source}: {name}[{at}]", repr(float(arr[tuple(bad[0])])), "a finite number")
         hyst = {}
         for axis in AXES:
             if axis not in data["hysteresis"]:
@@ -201,6 +208,16 @@ class SensorModel:
             except InputError as exc:
                 raise InputError(f"{source}: hysteresis.{axis}: {exc}") from None
         return cls(channels, matrix, offset, hyst)
+
+
+def _float_array(value: Any, field: str, allowed: str) -> np.ndarray:
+    """`value` (a TOML array) as floats; strings, tables or ragged rows name the field."""
+    try:
+        if isinstance(value, (str, bool, dict)):
+            raise TypeError
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise input_error(field, repr(value)[:60], allowed) from None
 
 
 def _check_rank(a: np.ndarray, field: str, names: list[str], what: str) -> None:

@@ -78,7 +78,7 @@ def load(path: str | os.PathLike) -> Log:
         except (McapError, EOFError, ValueError, struct_error()) as exc:  # truncated tail of a killed writer
             truncated = True
             if not ticks and not run:
-                raise InputError(f"log: {path}: not a readable MCAP log ({exc})") from exc
+                raise InputError(f"log: {path}: not a readable MCAP log ({exc or 'empty file'}); allowed: an MCAP file written by `pneumri run --log`") from exc
     del make_reader
     return Log(run=run, ticks=ticks, faults=faults, end=end, truncated=truncated)
 
