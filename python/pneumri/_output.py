@@ -117,6 +117,14 @@ def _check_common(path: str | os.PathLike, what: str, kind: str) -> Path:
     return resolved
 
 
+def _read_manifest_doc(directory: Path) -> dict | None:
+    try:
+        doc = json.loads((directory / MANIFEST_NAME).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return doc if isinstance(doc, dict) and doc.get("format") == MANIFEST_FORMAT else None
+
+
 def _read_manifest(directory: Path) -> dict[str, str]:
     """{relative path: sha256} of what pneumri wrote into `directory`; empty when
     there is no readable manifest (then nothing there counts as pneumri's)."""
@@ -254,17 +262,21 @@ def atomic_output_dir(path: str | os.PathLike, overwrite: bool = False, what: st
     text = os.fspath(path)
     final = check_output_dir(path, overwrite, what)
     created = _make_parents(final.parent, what, text)
+    # a new directory is built next to its place and renamed whole; into an existing
+    # one the files are built inside it (same filesystem, so each rename is atomic)
+    existing = final.is_dir()
     tmp: Path | None = None
     try:
         with _signals_raise():
             try:
-                tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent))
+                tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}." if not existing else ".pneumri-",
+                                            suffix=".tmp", dir=final if existing else final.parent))
             except OSError as exc:
                 raise InputError(f"{what}: got {text!r}, but no directory can be created next to it ({exc.strerror}); allowed: a path in a writable directory") from None
             # mkdtemp makes the directory private (0700); the result gets the usual mode
             os.chmod(tmp, 0o777 & ~_umask())
             yield tmp
-            _commit_dir(tmp, final, overwrite, what, text)
+            _commit_dir(tmp, final, overwrite, what, text, existing)
     except BaseException:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
@@ -272,34 +284,31 @@ def atomic_output_dir(path: str | os.PathLike, overwrite: bool = False, what: st
         raise
 
 
-def _commit_dir(tmp: Path, final: Path, overwrite: bool, what: str, text: str) -> None:
+def _commit_dir(tmp: Path, final: Path, overwrite: bool, what: str, text: str, existing: bool) -> None:
     files = {rel: _sha256(tmp / rel) for rel in _files_below(tmp) if rel != MANIFEST_NAME}
     for rel in files:
         _fsync_file(tmp / rel)
-    if not final.exists():
+    if not existing:
         (tmp / MANIFEST_NAME).write_text(_manifest_text(files), encoding="utf-8")
         _fsync_file(tmp / MANIFEST_NAME)
         for dirpath, _dirs, _files in os.walk(tmp):
             _fsync_dir(Path(dirpath))
-        try:
-            os.rename(tmp, final)
-        except OSError as exc:  # appeared since the check
-            raise InputError(f"{what}: got {text!r}, which appeared while pneumri was writing ({exc.strerror}); nothing was written; {_OVERWRITE_HINT}") from None
-        _fsync_dir(final.parent)
-        return
-    check_output_dir(final, overwrite, what)  # again: it may have changed during the run
-    if not os.listdir(final):
-        # empty: replace it whole (rename onto an empty directory is atomic)
-        (tmp / MANIFEST_NAME).write_text(_manifest_text(files), encoding="utf-8")
-        _fsync_file(tmp / MANIFEST_NAME)
+        if final.exists() or final.is_symlink():
+            raise InputError(f"{what}: got {text!r}, which appeared while pneumri was writing; nothing was written; {_OVERWRITE_HINT}")
         try:
             os.rename(tmp, final)
         except OSError as exc:
-            raise InputError(f"{what}: got {text!r}, which changed while pneumri was writing ({exc.strerror}); nothing was written; {_OVERWRITE_HINT}") from None
+            raise InputError(f"{what}: got {text!r}, which cannot be created ({exc.strerror}); nothing was written") from None
         _fsync_dir(final.parent)
         return
+    others = [e for e in os.listdir(final) if e != tmp.name]
+    if others and not overwrite:
+        raise InputError(f"{what}: got {text!r}, an empty directory when pneumri started that now holds {others[0]!r}; "
+                         f"nothing was written; {_OVERWRITE_HINT}")
     ours = _read_manifest(final)
     refused = []
+    if (final / MANIFEST_NAME).exists() and not ours and _read_manifest_doc(final) is None:
+        refused.append(f"{MANIFEST_NAME!r} is not a manifest pneumri wrote")
     for rel in files:
         dest = final / rel
         for parent in Path(rel).parents:
@@ -322,19 +331,23 @@ def _commit_dir(tmp: Path, final: Path, overwrite: bool, what: str, text: str) -
         dest.parent.mkdir(parents=True, exist_ok=True)
         os.replace(tmp / rel, dest)
     # pneumri's own earlier files that this run did not write again: removed when unchanged
-    kept = {}
+    # (a file the user changed is theirs now: left alone and no longer listed)
     for rel, digest in ours.items():
         if rel in files:
             continue
         dest = final / rel
         if dest.is_file() and not dest.is_symlink() and _sha256(dest) == digest:
             dest.unlink()
-        elif dest.exists():
-            pass  # the user changed it: it is theirs now, left alone and no longer listed
-    manifest = {**kept, **files}
-    _write_file_atomically(final / MANIFEST_NAME, _manifest_text(manifest))
-    for dirpath, _dirs, _files in os.walk(final):
-        _fsync_dir(Path(dirpath))
+            for parent in Path(rel).parents:  # and the sub-directories that held only such files
+                if parent == Path("."):
+                    break
+                try:
+                    (final / parent).rmdir()
+                except OSError:
+                    break
+    _write_file_atomically(final / MANIFEST_NAME, _manifest_text(files))
+    for d in {(final / rel).parent for rel in files} | {final}:
+        _fsync_dir(d)
     shutil.rmtree(tmp, ignore_errors=True)
 
 
