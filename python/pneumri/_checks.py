@@ -33,8 +33,9 @@ LINE_DIAMETER_MM = (0.1, 50.0)
 MEAN_PRESSURE_KPA_ABS = (1.0, 10_000.0)
 END_VOLUME_CM3_MAX = 10_000.0
 STEP_KPA_MAX = 10_000.0
-#: work of the distributed line: cells x substeps; 40 cells x 10 kHz x 60 s = 2.4e7
-LINE_CELL_STEPS_MAX = 1e9
+#: work of the distributed line, cells x time steps: ~3e7 per second of CPU here, so
+#: 3e8 is ~10 s; the default 40 cells at 10 kHz for 60 s is 2.4e7
+LINE_CELL_STEPS_MAX = 3e8
 #: sweep --random: each case is one full simulation of the profile
 SWEEP_RANDOM_MAX = 1000
 SEED_MAX = 2**63 - 1

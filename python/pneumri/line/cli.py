@@ -87,9 +87,11 @@ def cmd_line_response(args) -> int:
     rig = load_rig(args.rig)
     if args.model == "distributed":
         cells = args.cells or rig["line.cells"]
-        work = cells * rig["simulation.substep_hz"] * duration
+        # the finite-volume line steps at the plant rate or finer where the cells are short (CFL)
+        dt = min(1.0 / rig["simulation.substep_hz"], _core.line_time_step_limit(rig._rig, length_m=length, diameter_m=diameter, cells=cells))
+        work = cells * duration / dt
         if work > _checks.LINE_CELL_STEPS_MAX:
-            raise InputError(f"--duration-s/--cells: got {duration:g} s with {cells} cells at {rig['simulation.substep_hz']:g} Hz, "
+            raise InputError(f"--duration-s/--cells: got {duration:g} s with {cells} cells in steps of {dt:.3g} s, "
                              f"{work:.3g} cell steps; allowed: at most {_checks.LINE_CELL_STEPS_MAX:.0e} (shorten --duration-s or use fewer --cells)")
     freq = None
     if args.model == "distributed":
