@@ -227,12 +227,12 @@ def cmd_compare(args) -> int:
     with atomic_output_dir(args.out, args.overwrite) as out:
         for name, tr in zip(names, traces):
             m = tr.metrics().to_dict()
-            results[tr.controller] = m
+            results[_run_label(name)] = m  # by label: two files of one kind stay apart
             run_dir = out / _run_label(name)
             run_dir.mkdir()
             _write_run(run_dir, tr, {})
             for s in m["steps"]:
-                rows.append({"controller": tr.controller, **s})
+                rows.append({"controller": _run_label(name), **s})
         steps = pd.DataFrame(rows)
         steps.to_csv(out / "steps.csv", index=False, float_format="%.4f")
         summary = pd.DataFrame([

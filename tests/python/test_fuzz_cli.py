@@ -164,6 +164,7 @@ def _input_files() -> dict[str, bytes]:
         "rois_wrong_type.toml": b'[regions]\nsignal = "everywhere"\nnoise = 3\n',
         "rois_nan.toml": b"[regions.signal]\nrect = [nan, 0, 10, 10]\n[regions.noise]\nrect = [0, 0, 5, 5]\n",
         "image_text.dcm": b"this is not a DICOM file\n",
+        "rois_ok.toml": (Path(__file__).resolve().parents[2] / "examples" / "mri_rois.toml").read_bytes(),
         # logs
         "log_text.mcap": b"t_s,x\n0,1\n",
     }
@@ -415,7 +416,12 @@ MRI_CASES = {
     "report-out-file": ("mri report --baseline image_text.dcm image_text.dcm --rois rois_nan.toml --out notes.txt", "notes.txt"),
     "report-rois-binary": ("mri report --baseline image_text.dcm image_text.dcm --rois binary.toml --out o", "binary.toml"),
     "report-frame-negative": ("mri report --baseline image_text.dcm image_text.dcm --rois rois_nan.toml --out o --frame -2", "--frame"),
-    "report-threshold-nan": ("mri report --baseline image_text.dcm image_text.dcm --rois rois_nan.toml --out o --threshold nan", "threshold", "signal", "rect"),
+    "report-threshold-nan": ("mri report --baseline image_text.dcm image_text.dcm --rois rois_ok.toml --out o --threshold nan", "threshold"),
+    "report-threshold-negative": ("mri report --baseline image_text.dcm image_text.dcm --rois rois_ok.toml --out o --threshold -5", "threshold"),
+    "report-baseline-text": ("mri report --baseline image_text.dcm image_text.dcm --rois rois_ok.toml --out o", "image_text.dcm"),
+    "report-baseline-binary": ("mri report --baseline binary.toml image_text.dcm --rois rois_ok.toml --out o", "binary.toml"),
+    "report-condition-missing": ("mri report --baseline image_text.dcm missing.dcm --rois rois_ok.toml --out o", "dcm"),
+    "report-labels-empty": ("mri report --baseline image_text.dcm image_text.dcm --rois rois_ok.toml --out o --labels a,", "--labels"),
 }
 for cid, (argv, *names) in MRI_CASES.items():
     case(f"mri-{cid}", argv, *names)
