@@ -216,7 +216,7 @@ def _cmd_report(args) -> int:
     if args.labels is not None:
         labels = [x.strip() for x in args.labels.split(",")]
         if any(not x for x in labels):
-            raise InputError(f"--labels: {args.labels!r} has an empty label")
+            raise InputError(f"--labels: {args.labels!r} has an empty label; allowed: one non-empty name per image, comma-separated")
     report = write_report(args.baseline, args.conditions, rs, args.out,
                           noise_estimate=args.noise_estimate, threshold_pct=args.threshold,
                           frame=args.frame, labels=labels, min_pixels=min_pixels, overwrite=args.overwrite)
