@@ -106,8 +106,10 @@ def _check_common(path: str | os.PathLike, what: str, kind: str) -> Path:
     for tree in _KERNEL_TREES:
         if _is_within(resolved, tree):
             raise InputError(f"{what}: got {text!r}, which is under {tree}, a kernel filesystem; allowed: a {kind} on a normal filesystem")
-    # the nearest existing ancestor must be a directory we may write in
-    for parent in resolved.parents:
+    # the directory written in (an existing output directory itself, else the
+    # nearest existing ancestor) must be a directory we may write in
+    start = [resolved] if kind == "directory" and resolved.is_dir() else []
+    for parent in start + list(resolved.parents):
         if parent.exists():
             if not parent.is_dir():
                 raise InputError(f"{what}: got {text!r}, but {str(parent)!r} is a file, so nothing can be created below it; allowed: a {kind} path whose parents are directories")
