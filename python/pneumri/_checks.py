@@ -77,6 +77,8 @@ def read_text(path: str | os.PathLike, what: str, kind: str = "text") -> str:
         raise InputError(f"{what}: got {str(path)!r}, which does not exist; allowed: an existing {kind} file") from None
     except OSError as exc:
         raise InputError(f"{what}: got {str(path)!r}, which cannot be read ({exc.strerror}); allowed: a readable {kind} file") from None
+    if data[:2] in (b"\xff\xfe", b"\xfe\xff"):
+        raise InputError(f"{what}: got {str(path)!r}, UTF-16 text; allowed: a UTF-8 {kind} file (re-save it as UTF-8)")
     if b"\x00" in data:
         raise InputError(f"{what}: got {str(path)!r}, a binary file (it contains NUL bytes); allowed: a UTF-8 {kind} file")
     try:

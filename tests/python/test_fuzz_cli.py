@@ -90,6 +90,11 @@ def _input_files() -> dict[str, bytes]:
         "dir_input": None,  # a directory where a file is expected (made below)
         # rig files
         "rig_latin1.toml": latin1 + rig.encode(),
+        "rig_utf16.toml": rig.encode("utf-16"),
+        "prof_utf16.csv": "t_s,setpoint_mm\n0.5,10\n".encode("utf-16"),
+        "fit_utf16.csv": "t_s,response\n0,0\n".encode("utf-16"),
+        "fit_truncated.csv": b"t_s,response\n" + b"".join(b"%g,%g\n" % (i * 0.01, 0.0 if i < 5 else 1.0) for i in range(30)) + b"0.31,",
+        "fit_huge.csv": b"t_s,response\n" + b"".join(b"%g,1\n" % (i * 1e-5) for i in range(300_000)) + b"3.1,oops\n",
         "rig_truncated.toml": rig.encode()[: len(rig) // 2 - 7],
         "rig_nan.toml": _replace_key(rig, "mass_kg", "nan").encode(),
         "rig_inf.toml": _replace_key(rig, "stroke_m", "inf").encode(),
@@ -310,7 +315,7 @@ RIG_FILES = {
     "rig_truncated.toml": ("rig_truncated.toml", "rig"), "rig_nan.toml": ("mass_kg",), "rig_inf.toml": ("stroke_m",),
     "rig_wrong_type.toml": ("mass_kg",), "rig_negative.toml": ("mass_kg",), "rig_unknown_key.toml": ("piston2",),
     "rig_array.toml": ("mass_kg",), "rig_huge.toml": ("bogus", "rig"), "dir_input": ("dir_input",),
-    "missing.toml": ("missing.toml",),
+    "missing.toml": ("missing.toml",), "rig_utf16.toml": ("rig_utf16.toml",),
 }
 RIG_COMMANDS = {
     "simulate": "simulate --out o", "compare": "compare --out o", "sweep": "sweep --out o",
@@ -341,6 +346,7 @@ PROFILE_FILES = {
     "prof_nan.toml": ("end_s",), "prof_wrong_type.toml": ("end_s",), "prof_missing_end.toml": ("end_s",),
     "prof_unknown_key.toml": ("speed",), "prof_end_before.toml": ("end_s",), "prof_truncated.toml": ("profile",),
     "empty.toml": ("end_s", "profile"), "binary.toml": ("binary.toml",), "dir_input": ("dir_input",), "missing.csv": ("missing.csv",),
+    "prof_utf16.csv": ("prof_utf16.csv",),
 }
 PROFILE_COMMANDS = {"simulate": "simulate --out o", "compare": "compare --out o --controllers smc1", "sweep": "sweep --out o --controllers smc1 --random 0",
                     "run": "run --backend mock --no-status"}
@@ -352,7 +358,8 @@ FIT_FILES = {
     "empty.csv": ("empty.csv",), "binary.csv": ("binary.csv",), "fit_header_only.csv": ("t_s", "samples"),
     "fit_text.csv": ("response",), "fit_nan.csv": ("response",), "fit_missing_column.csv": ("response",),
     "fit_few.csv": ("t_s", "samples"), "fit_backwards.csv": ("t_s",), "fit_three_fields.csv": ("fit_three_fields.csv",),
-    "dir_input": ("dir_input",), "missing.csv": ("missing.csv",),
+    "dir_input": ("dir_input",), "missing.csv": ("missing.csv",), "fit_utf16.csv": ("fit_utf16.csv",),
+    "fit_truncated.csv": ("response",), "fit_huge.csv": ("response",),
 }
 for fname, names in FIT_FILES.items():
     case(f"fit-foptd-{fname}", f"fit-foptd {fname}", *names)
@@ -496,6 +503,11 @@ for cid, (value, name) in {"nan": ("amplitude_pa=nan", "amplitude_pa"), "unknown
                            "no-equals": ("amplitude_pa", "--set"), "negative": ("boundary_layer_m=-1", "boundary_layer_m")}.items():
     case(f"controller-set-simulate-{cid}", ["simulate", "--out", "o", "--controller-set", value], name)
     case(f"controller-set-run-{cid}", ["run", "--backend", "mock", "--no-status", "--controller-set", value], name)
+
+# ---- a run that fails on its input leaves no --log (nor its temporary) ----
+case("log-run-bad-rig-value", "run --backend mock --no-status --set hardware.rt_priority=500 --log new/run.mcap", "rt_priority")
+case("log-run-bad-controller", "run --backend mock --no-status --controller ctrl_nan.toml --log run.mcap", "amplitude_pa")
+case("log-run-bad-profile", "run --backend mock --no-status --profile prof_out_of_stroke.csv --log run.mcap", "setpoint_mm")
 
 # ---- output targets of every command ----
 OUTPUT_COMMANDS = {

@@ -62,7 +62,7 @@ def read_csv(path: str | Path, required: tuple[str, ...] = (), source: str | Non
     text = read_text(p, str(p), "CSV")
     csv_rows_match_header(text, str(p))
     try:
-        df = pd.read_csv(io.StringIO(text))
+        df = pd.read_csv(io.StringIO(text), low_memory=False)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, ValueError) as exc:
         raise InputError(f"{p}: not a readable CSV file ({str(exc).strip()}); allowed: a CSV file with a header row and one value per column in each row") from None
     df.columns = [str(c).strip() for c in df.columns]
