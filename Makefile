@@ -23,7 +23,7 @@ build: $(STAMP)
 	$(VENV)/bin/maturin develop --release --quiet
 
 demo: build
-	$(VENV)/bin/pneumri compare --rig desai2011 --profile fig6 --out demo
+	$(VENV)/bin/pneumri compare --rig desai2011 --profile fig6 --out demo --overwrite
 	@echo "figure: demo/compare.png   table: demo/metrics.md"
 
 test: build test-rust test-python

@@ -347,5 +347,5 @@ def save_sensor(model: SensorModel, path: str | Path, overwrite: bool = False) -
     from pneumri._output import atomic_output_file
     from pneumri.force import _toml
 
-    with atomic_output_file(path, overwrite) as tmp:
+    with atomic_output_file(path, overwrite, what="path") as tmp:
         _toml.write(tmp, model.to_dict())
