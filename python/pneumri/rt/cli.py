@@ -217,16 +217,25 @@ def cmd_run(args) -> int:
     controller = args.controller if not args.controller_overrides else _ctrl(args)
     profile = _profile(args)
     # the log is written to a temporary sibling and renamed when the run ends, fault or not
+    # (a run that fails part-way keeps what it logged; one that logged nothing leaves no file)
     log_file = atomic_output_file(args.log, args.overwrite, "--log") if args.log else contextlib.nullcontext(None)
+    failure = None
     try:
         with log_file as log_tmp:
-            report = run(rig, controller, profile,
-                         backend=args.backend, address=args.address, log=log_tmp, duration_s=args.duration_s,
-                         faults=args.fault, status=not args.no_status and not args.json)
+            try:
+                report = run(rig, controller, profile,
+                             backend=args.backend, address=args.address, log=log_tmp, duration_s=args.duration_s,
+                             faults=args.fault, status=not args.no_status and not args.json)
+            except RuntimeError as exc:
+                if log_tmp is None or not os.path.getsize(log_tmp):
+                    raise
+                failure = exc
     except RuntimeError as exc:
-        if isinstance(exc, RigFault):
-            raise
-        raise RigFault(str(exc)) from exc
+        failure = exc
+    if failure is not None:
+        if isinstance(failure, RigFault):
+            raise failure
+        raise RigFault(str(failure)) from failure
     for w in report["warnings"]:
         print(f"pneumri: warning: {w}", file=sys.stderr)
     if args.json:
