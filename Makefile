@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	@echo "==> setting up .venv: Python packages (pip; a minute or two on a fresh clone)"
 	$(PYTHON) -m venv $(VENV)
 	$(PIP) install --quiet --upgrade pip
-	$(PIP) install --progress-bar off "maturin>=1.7,<2" numpy pandas matplotlib scipy tqdm pydicom mcap pyarrow pytest pyigtl
+	$(PIP) install --progress-bar off "maturin>=1.7,<2" numpy pandas matplotlib scipy tqdm pydicom mcap pyarrow pytest pyigtl hypothesis
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -26,7 +26,7 @@ build: $(STAMP)
 
 demo: build
 	@echo "==> comparing SMC I, II, III and PID on the paper's rig (Fig. 6 protocol)"
-	$(VENV)/bin/pneumri compare --rig desai2011 --profile fig6 --out demo
+	$(VENV)/bin/pneumri compare --rig desai2011 --profile fig6 --out demo --overwrite
 	@echo "figure: demo/compare.png   table: demo/metrics.md"
 
 test: build test-rust test-python

@@ -58,14 +58,24 @@ def load_profile(name_or_path: str | os.PathLike | Profile = "fig6", hold_s: flo
     builtin = _core.Profile.builtin(str(name_or_path))
     if builtin is not None:
         return Profile(builtin)
+    from pneumri._checks import read_text
+
     path = Path(name_or_path)
-    if not path.is_file():
+    if not path.exists():
         names = ", ".join(_core.Profile.builtin_names())
         raise InputError(f"--profile: got {str(name_or_path)!r}; allowed: {names}, or a path to a .csv or .toml profile")
-    text = path.read_text()
-    if path.suffix.lower() == ".toml":
-        return Profile(_core.Profile.from_toml(path.stem, text))
-    return Profile(_core.Profile.from_csv(path.stem, text, float(hold_s)))
+    text = read_text(path, "--profile", "profile (CSV or TOML)")
+    from pneumri._checks import csv_rows_match_header, from_file
+
+    try:
+        if path.suffix.lower() == ".toml":
+            return Profile(_core.Profile.from_toml(path.stem, text))
+        csv_rows_match_header(text, f"profile {path}")
+        return Profile(_core.Profile.from_csv(path.stem, text, float(hold_s)))
+    except InputError as exc:
+        allowed = ("a TOML profile: end_s = T and [[step]] tables with t_s and setpoint_mm" if path.suffix.lower() == ".toml"
+                   else "a CSV profile with the header t_s,setpoint_mm and one row per step")
+        raise from_file(exc, "--profile", str(name_or_path), allowed) from None
 
 
 def step_profile(from_mm: float, to_mm: float, t_step_s: float = 0.5, end_s: float = 5.0) -> Profile:

@@ -38,10 +38,12 @@ def _toml_value(value: Any) -> str:
 
 
 def _read_text(path: str | os.PathLike, what: str) -> str:
+    from pneumri._checks import read_text
+
     p = Path(path)
-    if not p.is_file():
+    if not p.exists():
         raise InputError(f"{what}: got {str(path)!r}; allowed: a built-in name or an existing file")
-    return p.read_text()
+    return read_text(p, what, "rig TOML")
 
 
 class Rig:
@@ -133,5 +135,13 @@ def load_rig(name_or_path: str | os.PathLike | Rig = "desai2011", overrides: Map
             names = ", ".join(_core.Rig.builtin_names())
             raise InputError(f"--rig: got {source!r}; allowed: a built-in rig ({names}) or a path to a rig TOML file")
         text = _read_text(name_or_path, "--rig")
+        path = source
+    else:
+        path = None
     parsed = _parse_overrides(overrides)
-    return Rig(_core.Rig(text, parsed), source, [f"{k}={v}" for k, v in parsed])
+    try:
+        return Rig(_core.Rig(text, parsed), source, [f"{k}={v}" for k, v in parsed])
+    except InputError as exc:
+        from pneumri._checks import from_file
+
+        raise from_file(exc, "--rig", path, "a complete rig file, every table and key of docs/rig.md (rigs/desai2011.toml is one)") from None

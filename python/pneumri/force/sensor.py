@@ -53,12 +53,18 @@ def read_csv(path: str | Path, required: tuple[str, ...] = (), source: str | Non
 
     p = Path(path)
     source = source or p.name
+    import io
+
+    from pneumri._checks import csv_rows_match_header, read_text
+
+    if not p.exists():
+        raise InputError(f"{p}: got a missing file; allowed: an existing CSV file")
+    text = read_text(p, str(p), "CSV")
+    csv_rows_match_header(text, str(p))
     try:
-        df = pd.read_csv(p)
-    except FileNotFoundError:
-        raise InputError(f"{p}: got a missing file; allowed: an existing CSV file") from None
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        raise InputError(f"{p}: not a readable CSV file: {exc}") from None
+        df = pd.read_csv(io.StringIO(text), low_memory=False)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, ValueError) as exc:
+        raise InputError(f"{p}: not a readable CSV file ({str(exc).strip()}); allowed: a CSV file with a header row and one value per column in each row") from None
     df.columns = [str(c).strip() for c in df.columns]
     for col in required:
         if col not in df.columns:
@@ -178,14 +184,21 @@ class SensorModel:
         for key in ("channels", "matrix_n_per_v", "offset_n", "hysteresis"):
             if key not in data:
                 raise input_error(f"{source}: {key}", "missing", "present (see docs/force.md)")
-        channels = [str(c) for c in data["channels"]]
-        matrix = np.asarray(data["matrix_n_per_v"], dtype=float)
-        offset = np.asarray(data["offset_n"], dtype=float)
-        if matrix.shape != (3, len(channels)) or not np.all(np.isfinite(matrix)):
+        if not isinstance(data["channels"], list) or not all(isinstance(c, str) for c in data["channels"]):
+            raise input_error(f"{source}: channels", repr(data["channels"])[:60], "a list of channel names, e.g. [\"ch0_v\", \"ch1_v\"]")
+        channels = list(data["channels"])
+        matrix = _float_array(data["matrix_n_per_v"], f"{source}: matrix_n_per_v", f"3 rows of {len(channels)} finite numbers")
+        offset = _float_array(data["offset_n"], f"{source}: offset_n", "3 finite numbers")
+        if matrix.shape != (3, len(channels)):
             raise input_error(f"{source}: matrix_n_per_v", f"shape {matrix.shape}",
                               f"3 rows of {len(channels)} finite numbers")
-        if offset.shape != (3,) or not np.all(np.isfinite(offset)):
+        if offset.shape != (3,):
             raise input_error(f"{source}: offset_n", f"shape {offset.shape}", "3 finite numbers")
+        for name, arr in (("matrix_n_per_v", matrix), ("offset_n", offset)):
+            bad = np.argwhere(~np.isfinite(arr))
+            if bad.size:
+                at = ", ".join(str(int(i)) for i in bad[0])
+                raise input_error(f"{source}: {name}[{at}]", repr(float(arr[tuple(bad[0])])), "a finite number")
         hyst = {}
         for axis in AXES:
             if axis not in data["hysteresis"]:
@@ -195,6 +208,16 @@ class SensorModel:
             except InputError as exc:
                 raise InputError(f"{source}: hysteresis.{axis}: {exc}") from None
         return cls(channels, matrix, offset, hyst)
+
+
+def _float_array(value: Any, field: str, allowed: str) -> np.ndarray:
+    """`value` (a TOML array) as floats; strings, tables or ragged rows name the field."""
+    try:
+        if isinstance(value, (str, bool, dict)):
+            raise TypeError
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise input_error(field, repr(value)[:60], allowed) from None
 
 
 def _check_rank(a: np.ndarray, field: str, names: list[str], what: str) -> None:
@@ -319,10 +342,10 @@ def load_sensor(path: str | Path) -> SensorModel:
     return SensorModel.from_dict(_toml.read(path), Path(path).name)
 
 
-def save_sensor(model: SensorModel, path: str | Path) -> None:
-    """Writes a sensor file (atomically)."""
+def save_sensor(model: SensorModel, path: str | Path, overwrite: bool = False) -> None:
+    """Writes a sensor file (atomically); an existing file is replaced only with `overwrite`."""
     from pneumri._output import atomic_output_file
     from pneumri.force import _toml
 
-    with atomic_output_file(path) as tmp:
+    with atomic_output_file(path, overwrite, what="path") as tmp:
         _toml.write(tmp, model.to_dict())
