@@ -4,7 +4,8 @@
 //! and locked memory when permitted) reads a `Hardware` backend, runs a core
 //! `Controller` through the safety `Supervisor`, writes the valve commands,
 //! and hands one `TickRecord` per tick through a lock-free queue to a logger
-//! thread that writes MCAP. See docs/rt.md.
+//! thread that writes MCAP and, with `live`, streams the same messages to the
+//! Foxglove app. See docs/rt.md.
 //!
 //! Backends, chosen by the rig file's `[hardware] backend`: `mock` (commands
 //! copied to states), `virtual` (the simulator's plant in a separate process
@@ -15,6 +16,7 @@ pub mod clock;
 pub mod comedi;
 pub mod config;
 pub mod hardware;
+pub mod live;
 pub mod log;
 pub mod mock;
 pub mod protocol;

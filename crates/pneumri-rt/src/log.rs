@@ -5,9 +5,16 @@
 //! `FLUSH_EVERY_S` of run time, so a log whose writer was killed is readable up
 //! to the last flush (a stream reader stops at the truncated tail).
 //!
-//! Topics: `/pneumri/run` (once: rig, controller, profile), `/pneumri/tick`
-//! (one per tick), `/pneumri/fault` (each latched fault), `/pneumri/end` (once,
-//! after a clean shutdown). Field list: docs/rt.md.
+//! Topics: `/pneumri/run` (once: rig, controller, profile, wall-clock start,
+//! software), `/pneumri/tick` (one per tick), `/pneumri/fault` (each latched
+//! fault), `/pneumri/end` (once, after a clean shutdown). Field list: docs/rt.md.
+//!
+//! Times: log and publish times are Unix-epoch nanoseconds, t0 + t, where t0 is
+//! the wall clock read when the loop took its monotonic start and t the
+//! run-relative time of the record (the message field `t`). They never
+//! decrease across the file: the run record is stamped t0, the end record the
+//! last tick's time. The same messages go, with the same times, to the live
+//! view (`crate::live`) when one is open.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -63,6 +70,8 @@ pub struct EndRecord {
 /// What travels from the loop to the logger.
 #[derive(Debug, Clone, Copy)]
 pub enum LogItem {
+    /// the loop's start: the wall clock [ns since the Unix epoch] at its monotonic t0
+    Start { t0_unix_ns: u64 },
     Tick(TickRecord),
     Fault(FaultRecord),
     End(EndRecord),
@@ -99,7 +108,77 @@ fn tick_schema() -> String {
 }
 
 const FAULT_SCHEMA: &str = r#"{"title":"pneumri.Fault","type":"object","properties":{"t":{"type":"number"},"tick":{"type":"integer"},"cause":{"type":"string"},"message":{"type":"string"},"value":{"type":["number","null"]},"limit":{"type":["number","null"]},"detail":{"type":"string"}}}"#;
-const RUN_SCHEMA: &str = r#"{"title":"pneumri.Run","type":"object"}"#;
+/// The run record's fields: (name, JSON type, meaning). The runner writes them
+/// (`runner::run`), the logger adds the `start_*` and `software` fields.
+pub const RUN_FIELDS: &[(&str, &str, &str)] = &[
+    ("rig", "\"string\"", "rig name (the rig file's `name`)"),
+    ("rig_toml", "\"string\"", "the rig as used, every override applied (TOML)"),
+    ("controller", "\"string\"", "controller name as given (built-in name or file)"),
+    ("controller_toml", "\"string\"", "the controller as used (TOML)"),
+    ("profile", "\"object\"", "setpoint profile: name, initial_m [m], steps [[t_s, x_m]], end_s [s]"),
+    ("rate_hz", "\"number\"", "control rate [Hz]"),
+    ("backend", "\"string\"", "hardware backend: mock, virtual, comedi"),
+    ("address", "\"string\"", "virtual rig address (empty for other backends)"),
+    ("start_utc", "[\"string\", \"null\"]", "wall-clock time of the loop's t0, ISO 8601 UTC (null: the loop never started)"),
+    ("start_unix_ns", "[\"integer\", \"null\"]", "the same as nanoseconds since the Unix epoch; log time = start_unix_ns + t"),
+    ("software", "\"string\"", "the writing software and its version"),
+];
+
+/// The writing software, as recorded in the run record and the MCAP header.
+pub const SOFTWARE: &str = concat!("pneumri-rt ", env!("CARGO_PKG_VERSION"));
+
+fn run_schema() -> String {
+    let props: Vec<String> = RUN_FIELDS.iter().map(|(n, ty, d)| format!("\"{n}\":{{\"type\":{ty},\"description\":{}}}", json_str(d))).collect();
+    let required: Vec<String> = RUN_FIELDS.iter().map(|(n, _, _)| json_str(n)).collect();
+    format!("{{\"title\":\"pneumri.Run\",\"type\":\"object\",\"properties\":{{{}}},\"required\":[{}]}}", props.join(","), required.join(","))
+}
+
+/// The log's channels, in `Topic` order: (topic, schema name, JSON schema).
+pub fn topics() -> [(&'static str, &'static str, String); 4] {
+    [
+        ("/pneumri/run", "pneumri.Run", run_schema()),
+        ("/pneumri/tick", "pneumri.Tick", tick_schema()),
+        ("/pneumri/fault", "pneumri.Fault", FAULT_SCHEMA.to_string()),
+        ("/pneumri/end", "pneumri.End", END_SCHEMA.to_string()),
+    ]
+}
+
+/// A channel of the log (index into `topics()`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Topic {
+    Run = 0,
+    Tick = 1,
+    Fault = 2,
+    End = 3,
+}
+
+/// Nanoseconds since the Unix epoch on the wall clock (0 if it is set before 1970).
+pub fn unix_now_ns() -> u64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0)
+}
+
+/// `ns` since the Unix epoch as ISO 8601 UTC with nanoseconds, e.g. `2026-12-15T17:43:37.123456789Z`.
+pub fn iso8601_utc(ns: u64) -> String {
+    let secs = ns / 1_000_000_000;
+    let (days, rem) = ((secs / 86_400) as i64, secs % 86_400);
+    // civil date from days since 1970-01-01 (H. Hinnant's days_from_civil, inverted)
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!(
+        "{year:04}-{month:02}-{day:02}T{:02}:{:02}:{:02}.{:09}Z",
+        rem / 3600,
+        rem / 60 % 60,
+        rem % 60,
+        ns % 1_000_000_000
+    )
+}
 const END_SCHEMA: &str = r#"{"title":"pneumri.End","type":"object","properties":{"ticks":{"type":"integer"},"expected_ticks":{"type":"integer"},"overruns":{"type":"integer"},"skipped_ticks":{"type":"integer"},"dropped_records":{"type":"integer"},"fault":{"type":"boolean"}}}"#;
 
 fn num(out: &mut String, v: f64) {
@@ -201,82 +280,139 @@ impl StatusLine {
     }
 }
 
-/// Creates the log file and the writer (before the loop starts, so a bad path
-/// is an input error, not a fault).
-pub struct McapLog {
-    writer: mcap::Writer<BufWriter<File>>,
-    tick_ch: u16,
-    fault_ch: u16,
-    end_ch: u16,
-    seq: u32,
-    last_flush_t: f64,
+/// Turns the loop's items into messages (topic, Unix-epoch log time [ns],
+/// JSON), the one place that stamps times, so every sink sees the same.
+pub struct Messages {
+    /// the run record's fields from the runner (a JSON object)
+    run_info: String,
+    /// wall clock at the loop's t0 [ns since the Unix epoch], once `Start` came
+    t0_unix_ns: Option<u64>,
+    /// wall clock when the log was opened: the time base until `Start` [ns]
+    opened_unix_ns: u64,
+    run_sent: bool,
+    /// the latest time handed out [ns]: times never go back
+    last_ns: u64,
     buf: String,
 }
 
-impl McapLog {
-    pub fn create(path: &Path, run_info_json: &str) -> Result<McapLog, RtError> {
-        let file = File::create(path).map_err(|e| RtError::Io(format!("--log: cannot create {}: {e}", path.display())))?;
-        let io = |e: mcap::McapError| RtError::Io(format!("{}: {e}", path.display()));
-        let mut writer = mcap::WriteOptions::new()
-            .compression(None)
-            .profile("")
-            .library(concat!("pneumri-rt ", env!("CARGO_PKG_VERSION")))
-            .chunk_size(Some(256 * 1024))
-            .create(BufWriter::new(file))
-            .map_err(io)?;
-        let meta = BTreeMap::new();
-        let s_run = writer.add_schema("pneumri.Run", "jsonschema", RUN_SCHEMA.as_bytes()).map_err(io)?;
-        let s_tick = writer.add_schema("pneumri.Tick", "jsonschema", tick_schema().as_bytes()).map_err(io)?;
-        let s_fault = writer.add_schema("pneumri.Fault", "jsonschema", FAULT_SCHEMA.as_bytes()).map_err(io)?;
-        let s_end = writer.add_schema("pneumri.End", "jsonschema", END_SCHEMA.as_bytes()).map_err(io)?;
-        let run_ch = writer.add_channel(s_run, "/pneumri/run", "json", &meta).map_err(io)?;
-        let tick_ch = writer.add_channel(s_tick, "/pneumri/tick", "json", &meta).map_err(io)?;
-        let fault_ch = writer.add_channel(s_fault, "/pneumri/fault", "json", &meta).map_err(io)?;
-        let end_ch = writer.add_channel(s_end, "/pneumri/end", "json", &meta).map_err(io)?;
-        let mut log = McapLog { writer, tick_ch, fault_ch, end_ch, seq: 0, last_flush_t: 0.0, buf: String::with_capacity(1024) };
-        log.write(run_ch, 0, run_info_json.as_bytes())?;
-        log.flush()?;
-        Ok(log)
+impl Messages {
+    /// `run_info`: a JSON object with the runner's `RUN_FIELDS`.
+    pub fn new(run_info: &str) -> Messages {
+        let opened = unix_now_ns();
+        Messages { run_info: run_info.to_string(), t0_unix_ns: None, opened_unix_ns: opened, run_sent: false, last_ns: opened, buf: String::with_capacity(1024) }
     }
 
-    fn write(&mut self, channel_id: u16, time_ns: u64, data: &[u8]) -> Result<(), RtError> {
-        self.seq += 1;
-        let header = mcap::records::MessageHeader { channel_id, sequence: self.seq, log_time: time_ns, publish_time: time_ns };
-        self.writer.write_to_known_channel(&header, data).map_err(|e| RtError::Io(e.to_string()))
+    fn stamp(&mut self, t_s: f64) -> u64 {
+        let t0 = self.t0_unix_ns.unwrap_or(self.opened_unix_ns);
+        let t = t0.saturating_add((t_s.max(0.0) * 1e9).round() as u64);
+        self.last_ns = self.last_ns.max(t);
+        self.last_ns
     }
 
-    /// Closes the current chunk and flushes the file.
-    pub fn flush(&mut self) -> Result<(), RtError> {
-        self.writer.flush().map_err(|e| RtError::Io(e.to_string()))
+    fn run_record(&mut self, out: &mut dyn FnMut(Topic, u64, &[u8]) -> Result<(), RtError>) -> Result<(), RtError> {
+        self.run_sent = true;
+        let (start_utc, start_ns) = match self.t0_unix_ns {
+            Some(t0) => (json_str(&iso8601_utc(t0)), t0.to_string()),
+            None => ("null".to_string(), "null".to_string()),
+        };
+        let body = self.run_info.trim().strip_prefix('{').unwrap_or("}");
+        let sep = if body.trim_start().starts_with('}') { "" } else { "," };
+        let j = format!("{{\"start_utc\":{start_utc},\"start_unix_ns\":{start_ns},\"software\":{}{sep}{body}", json_str(SOFTWARE));
+        // t0 after `Start`, else the opening time: before any other record either way
+        out(Topic::Run, self.last_ns, j.as_bytes())
     }
 
-    pub fn item(&mut self, item: &LogItem) -> Result<(), RtError> {
+    /// Hands the messages of `item` to `out` (the run record comes first, once).
+    pub fn item(&mut self, item: &LogItem, out: &mut dyn FnMut(Topic, u64, &[u8]) -> Result<(), RtError>) -> Result<(), RtError> {
+        if let LogItem::Start { t0_unix_ns } = item {
+            self.t0_unix_ns = Some(*t0_unix_ns);
+            self.last_ns = *t0_unix_ns;
+        }
+        if !self.run_sent {
+            self.run_record(out)?;
+        }
         match item {
+            LogItem::Start { .. } => Ok(()),
             LogItem::Tick(r) => {
                 let mut buf = std::mem::take(&mut self.buf);
                 tick_json(r, &mut buf);
-                let t_ns = (r.sample.t_s.max(0.0) * 1e9) as u64;
-                self.write(self.tick_ch, t_ns, buf.as_bytes())?;
+                let t = self.stamp(r.sample.t_s);
+                let res = out(Topic::Tick, t, buf.as_bytes());
                 self.buf = buf;
-                if r.sample.t_s - self.last_flush_t >= FLUSH_EVERY_S {
-                    self.last_flush_t = r.sample.t_s;
-                    self.flush()?;
-                }
+                res
             }
             LogItem::Fault(f) => {
-                let j = fault_json(f);
-                self.write(self.fault_ch, (f.t_s.max(0.0) * 1e9) as u64, j.as_bytes())?;
-                self.flush()?;
+                let t = self.stamp(f.t_s);
+                out(Topic::Fault, t, fault_json(f).as_bytes())
             }
             LogItem::End(e) => {
                 let j = format!(
                     "{{\"ticks\":{},\"expected_ticks\":{},\"overruns\":{},\"skipped_ticks\":{},\"dropped_records\":{},\"fault\":{}}}",
                     e.ticks, e.expected_ticks, e.overruns, e.skipped_ticks, e.dropped_records, e.fault
                 );
-                self.write(self.end_ch, (self.last_flush_t * 1e9) as u64, j.as_bytes())?;
+                // after the last tick, never before it
+                out(Topic::End, self.last_ns, j.as_bytes())
             }
         }
+    }
+
+    /// The run record, if no item brought it (the loop never started).
+    pub fn finish(&mut self, out: &mut dyn FnMut(Topic, u64, &[u8]) -> Result<(), RtError>) -> Result<(), RtError> {
+        if self.run_sent {
+            return Ok(());
+        }
+        self.run_record(out)
+    }
+}
+
+/// Creates the log file and the writer (before the loop starts, so a bad path
+/// is an input error, not a fault).
+pub struct McapLog {
+    writer: mcap::Writer<BufWriter<File>>,
+    channels: [u16; 4],
+    seq: u32,
+    last_flush_ns: u64,
+}
+
+impl McapLog {
+    pub fn create(path: &Path) -> Result<McapLog, RtError> {
+        let file = File::create(path).map_err(|e| RtError::Io(format!("--log: cannot create {}: {e}", path.display())))?;
+        let io = |e: mcap::McapError| RtError::Io(format!("{}: {e}", path.display()));
+        let mut writer = mcap::WriteOptions::new()
+            .compression(None)
+            .profile("")
+            .library(SOFTWARE)
+            .chunk_size(Some(256 * 1024))
+            .create(BufWriter::new(file))
+            .map_err(io)?;
+        let meta = BTreeMap::new();
+        let mut channels = [0u16; 4];
+        for (slot, (topic, name, schema)) in channels.iter_mut().zip(topics()) {
+            let s = writer.add_schema(name, "jsonschema", schema.as_bytes()).map_err(io)?;
+            *slot = writer.add_channel(s, topic, "json", &meta).map_err(io)?;
+        }
+        let mut log = McapLog { writer, channels, seq: 0, last_flush_ns: 0 };
+        log.flush()?;
+        Ok(log)
+    }
+
+    /// Writes one message; closes the chunk and flushes every `FLUSH_EVERY_S`
+    /// of log time and after every record that is not a tick.
+    pub fn message(&mut self, topic: Topic, time_ns: u64, data: &[u8]) -> Result<(), RtError> {
+        self.seq += 1;
+        let header = mcap::records::MessageHeader { channel_id: self.channels[topic as usize], sequence: self.seq, log_time: time_ns, publish_time: time_ns };
+        self.writer.write_to_known_channel(&header, data).map_err(|e| RtError::Io(e.to_string()))?;
+        let due = time_ns.saturating_sub(self.last_flush_ns) >= (FLUSH_EVERY_S * 1e9) as u64;
+        if topic != Topic::Tick || due {
+            self.last_flush_ns = time_ns;
+            self.flush()?;
+        }
         Ok(())
+    }
+
+    /// Closes the current chunk and flushes the file.
+    pub fn flush(&mut self) -> Result<(), RtError> {
+        self.writer.flush().map_err(|e| RtError::Io(e.to_string()))
     }
 
     /// Writes the summary section and closes the file.
@@ -287,10 +423,48 @@ impl McapLog {
     }
 }
 
-/// The logger thread: drains `rx` into `log` (if any) until the loop drops
-/// its producer, showing the status line if asked.
+/// Where the logger sends the messages: the MCAP file, the live view, both or neither.
+pub struct Sinks {
+    pub log: Option<McapLog>,
+    pub live: Option<crate::live::LiveServer>,
+    pub messages: Messages,
+}
+
+impl Sinks {
+    fn item(&mut self, item: &LogItem, log_ok: bool) -> Result<(), RtError> {
+        let (log, live) = (&mut self.log, &self.live);
+        self.messages.item(item, &mut |topic, t, data| send(log, live, log_ok, topic, t, data))
+    }
+
+    fn finish(mut self, log_ok: bool) -> Result<(), RtError> {
+        let (log, live) = (&mut self.log, &self.live);
+        let res = self.messages.finish(&mut |topic, t, data| send(log, live, log_ok, topic, t, data));
+        if let Some(live) = self.live.take() {
+            live.stop();
+        }
+        res?;
+        match self.log.take() {
+            Some(l) if log_ok => l.finish(),
+            _ => Ok(()),
+        }
+    }
+}
+
+fn send(log: &mut Option<McapLog>, live: &Option<crate::live::LiveServer>, log_ok: bool, topic: Topic, t: u64, data: &[u8]) -> Result<(), RtError> {
+    if let Some(live) = live {
+        live.message(topic, t, data);
+    }
+    match log.as_mut() {
+        Some(l) if log_ok => l.message(topic, t, data),
+        _ => Ok(()),
+    }
+}
+
+/// The logger thread: drains `rx` into the sinks until the loop drops its
+/// producer, showing the status line if asked. A log write error stops the
+/// file (reported at the end), not the live view.
 pub fn spawn_logger(
-    mut log: Option<McapLog>,
+    mut sinks: Sinks,
     mut rx: rtrb::Consumer<LogItem>,
     status: bool,
 ) -> std::thread::JoinHandle<Result<LogStats, RtError>> {
@@ -314,12 +488,10 @@ pub fn spawn_logger(
                             }
                         }
                         LogItem::Fault(_) => stats.faults_written += 1,
-                        LogItem::End(_) => {}
+                        LogItem::Start { .. } | LogItem::End(_) => {}
                     }
-                    if let (Some(l), None) = (log.as_mut(), &error) {
-                        if let Err(e) = l.item(&item) {
-                            error = Some(e);
-                        }
+                    if let Err(e) = sinks.item(&item, error.is_none()) {
+                        error = Some(e);
                     }
                 }
                 if !got {
@@ -336,12 +508,11 @@ pub fn spawn_logger(
                 }
                 eprintln!();
             }
+            let res = sinks.finish(error.is_none());
             if let Some(e) = error {
                 return Err(e);
             }
-            if let Some(l) = log {
-                l.finish()?;
-            }
+            res?;
             Ok(stats)
         })
         .expect("spawn logger thread")

@@ -102,6 +102,8 @@ pub struct RunOptions {
     pub log_path: Option<PathBuf>,
     /// live status line on stderr
     pub status: bool,
+    /// live view: Foxglove WebSocket server at `[HOST:]PORT`
+    pub live: Option<String>,
     /// set to stop the run (operator stop)
     pub stop: Arc<AtomicBool>,
     /// a backend instance to use instead of building one from the rig (tests)
@@ -120,6 +122,7 @@ impl RunOptions {
             address: None,
             log_path: None,
             status: false,
+            live: None,
             stop: Arc::new(AtomicBool::new(false)),
             hardware: None,
         }
@@ -203,13 +206,21 @@ pub fn run(mut opts: RunOptions) -> Result<RunReport, RtError> {
         log::json_str(&rig.to_toml_string()),
     );
     let log = match &opts.log_path {
-        Some(p) => Some(McapLog::create(p, &run_info)?),
+        Some(p) => Some(McapLog::create(p)?),
+        None => None,
+    };
+    let live = match &opts.live {
+        Some(spec) => {
+            let server = crate::live::LiveServer::start(spec)?;
+            eprintln!("live view: {} (Foxglove: Open connection)", server.url());
+            Some(server)
+        }
         None => None,
     };
     hw.configure().map_err(RtError::Hardware)?;
 
     let (tx, rx) = rtrb::RingBuffer::<LogItem>::new(settings.log_queue_ticks);
-    let logger = log::spawn_logger(log, rx, opts.status);
+    let logger = log::spawn_logger(log::Sinks { log, live, messages: log::Messages::new(&run_info) }, rx, opts.status);
     let stop = opts.stop.clone();
     let controller = opts.controller;
     let settings_c = settings.clone();
@@ -309,6 +320,9 @@ fn run_loop(
     let mut consecutive = 0u32;
     let mut fault: Option<FaultRecord> = None;
     let t0 = now_ns();
+    if tx.push(LogItem::Start { t0_unix_ns: log::unix_now_ns() }).is_err() {
+        end.dropped_records += 1;
+    }
     let mut deadline = t0;
     let mut prev_wake = t0 - period_ns;
     let _ = sup.start(0.0);

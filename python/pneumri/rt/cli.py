@@ -26,6 +26,7 @@ def register(sub) -> None:
     p.add_argument("--duration-s", type=float, help="cut the profile short after this many seconds")
     p.add_argument("--log", help="MCAP log file to write")
     p.add_argument("--fault", action="append", default=[], metavar="NAME@T_S[:PARAM]", help="(self-started virtual rig) inject a fault at plant time T_S: encoder_glitch, encoder_frozen, drop_replies, valve_stuck, nonfinite_force, encoder_offset")
+    p.add_argument("--live", metavar="[HOST:]PORT", help="stream the log's channels to the Foxglove app (WebSocket, 'Open connection' ws://HOST:PORT; host default 127.0.0.1; port 0: any free one)")
     p.add_argument("--no-status", action="store_true", help="no live status line")
     p.add_argument("--json", action="store_true", help="print the run report as JSON")
     p.set_defaults(func=cmd_run)
@@ -140,12 +141,13 @@ def stop_virtual_rig(proc: subprocess.Popen, address: str, rig_path: str) -> Non
 
 
 def run(rig="desai2011", controller="smc1", profile="fig6", *, backend=None, address=None, log=None,
-        duration_s=None, faults=(), status=False) -> dict:
+        duration_s=None, faults=(), status=False, live=None) -> dict:
     """Runs `controller` on `rig` in real time and returns the run report (a dict).
 
     With `backend="virtual"` and no `address`, a virtual rig process is started
     for the run and stopped after it. A supervisor fault is reported in the
-    dict (`fault`, `fault_message`), not raised.
+    dict (`fault`, `fault_message`), not raised. `live="[HOST:]PORT"` streams
+    the log's channels to the Foxglove app while the run goes (docs/rt.md).
     """
     from pneumri import _core
     from pneumri.controllers import load_controller
@@ -163,7 +165,7 @@ def run(rig="desai2011", controller="smc1", profile="fig6", *, backend=None, add
         raise InputError("--fault: only with a virtual rig started by this run (no --address); send faults to a running rig with its own --fault")
     try:
         return _core.rt_run(rig._rig, ctrl._cfg, prof._profile, backend=backend, address=address,
-                            log=None if log is None else str(log), duration_s=duration_s, status=status,
+                            log=None if log is None else str(log), duration_s=duration_s, status=status, live=live,
                             controller_name=str(controller) if isinstance(controller, str) else ctrl.kind)
     finally:
         if proc is not None:
@@ -187,7 +189,7 @@ def cmd_run(args) -> int:
     try:
         report = run(rig, args.controller if not args.controller_overrides else _ctrl(args), _profile(args),
                      backend=args.backend, address=args.address, log=args.log, duration_s=args.duration_s,
-                     faults=args.fault, status=not args.no_status and not args.json)
+                     faults=args.fault, status=not args.no_status and not args.json, live=args.live)
     except RuntimeError as exc:
         if isinstance(exc, RigFault):
             raise
