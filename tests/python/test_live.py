@@ -19,11 +19,13 @@ import struct
 import subprocess
 import sys
 import threading
+import time
 
 import numpy as np
 import pytest
 
 import pneumri
+from pneumri.signals import SIGNALS
 
 websockets = pytest.importorskip("websockets.sync.client")
 
@@ -153,8 +155,9 @@ class StalledClient(threading.Thread):
             self.subscribed.set()
 
 
-def _live_run(tmp_path, profile, name, stall=False):
-    """A run with --live and a connected client: (report, log path, client)."""
+def _live_run(tmp_path, profile, name, stall=False, late_s=None):
+    """A run with --live and a connected client: (report, log path, client),
+    and with `late_s` a second client that connects that long after the first."""
     log = tmp_path / f"{name}.mcap"
     proc = subprocess.Popen(_cmd(profile, log, "--live", "127.0.0.1:0"), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
@@ -165,6 +168,11 @@ def _live_run(tmp_path, profile, name, stall=False):
         client = (StalledClient if stall else Client)(m.group(1))
         client.start()
         assert client.subscribed.wait(10), "no advertise from the server"
+        late = None
+        if late_s is not None:
+            time.sleep(late_s)
+            late = Client(m.group(1))
+            late.start()
         out, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
@@ -173,9 +181,11 @@ def _live_run(tmp_path, profile, name, stall=False):
             client.release.set()
     assert proc.returncode == 0, err
     client.join(10)
-    assert not client.is_alive(), "the server did not close the connection at the end of the run"
-    assert client.error is None, client.error
-    return json.loads(out), log, client
+    for c in (client, late) if late else (client,):
+        c.join(10)
+        assert not c.is_alive(), "the server did not close the connection at the end of the run"
+        assert c.error is None, c.error
+    return (json.loads(out), log, client) + ((late,) if late_s is not None else ())
 
 
 def _plain_run(tmp_path, profile, name):
@@ -200,8 +210,15 @@ def _log_messages(log):
 
 
 def test_live_stream_carries_the_logged_channels_and_values(tmp_path):
-    report, log, client = _live_run(tmp_path, _profile(tmp_path, 2.0), "live")
+    report, log, client, late = _live_run(tmp_path, _profile(tmp_path, 2.0), "live", late_s=0.5)
     logged, chans = _log_messages(log)
+    # the run record (rig, controller, start) once, to a viewer there from the start and to a late one
+    run_record = [p for topic, _, p in logged if topic == "/pneumri/run"]
+    for c in (client, late):
+        assert [(t, p) for topic, t, p in c.messages if topic == "/pneumri/run"] == \
+            [(t, p) for topic, t, p in logged if topic == "/pneumri/run"] and len(run_record) == 1
+    late_ticks = [p["tick"] for topic, _, p in late.messages if topic == "/pneumri/tick"]
+    assert late_ticks and late_ticks[0] > 100, "the late viewer was not late"
     # the same channels as the log: topic, schema name and text, encodings
     adv = {c["topic"]: (c["schemaName"], c["schema"], c["schemaEncoding"], c["encoding"]) for c in client.channels.values()}
     assert adv == chans
@@ -271,3 +288,28 @@ def test_bad_live_address_is_an_input_error(tmp_path):
     assert out.returncode == 2
     assert "--live: got 'localhost:99999'" in out.stderr or '--live: got "localhost:99999"' in out.stderr
     assert "allowed: [HOST:]PORT" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_layout_plots_fields_the_stream_carries(repo_root):
+    """examples/foxglove-layout.json: every plotted path names a tick field of
+    the schema the server advertises (a renamed field would leave a silent, empty
+    plot), and the panels the docs promise are there."""
+    from pneumri import _core
+
+    layout = json.loads((repo_root / "examples" / "foxglove-layout.json").read_text())
+    tick_fields = {name for name, _ in _core.RT_TICK_FIELDS} | {s.name for s in SIGNALS}
+    plots = {k: v for k, v in layout["configById"].items() if k.startswith("Plot!")}
+    plotted = []
+    for cfg in plots.values():
+        fields = []
+        for p in cfg["paths"]:
+            topic, _, field = p["value"].partition(".")
+            assert topic == "/pneumri/tick" and field in tick_fields, p["value"]
+            fields.append(field)
+        plotted.append(set(fields))
+    for wanted in ({"position", "setpoint"}, {"p1", "p2"}, {"valve1_command", "valve2_command"}, {"force_measured"}):
+        assert any(wanted <= f for f in plotted), f"no plot of {wanted}"
+    # every panel the tree places has a config, and every config is placed
+    def leaves(node):
+        return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
+    assert sorted(leaves(layout["layout"])) == sorted(layout["configById"])

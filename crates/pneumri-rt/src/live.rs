@@ -8,9 +8,10 @@
 //! the logger). The messages are the MCAP log's own bytes, topics, schemas and
 //! times (`log::Messages`). The SDK serves from its own tokio threads.
 
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 
-use foxglove::{ChannelBuilder, Context, RawChannel, Schema, WebSocketServer, WebSocketServerHandle};
+use foxglove::websocket::{ChannelView, Client, ServerListener};
+use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer, WebSocketServerHandle};
 
 use crate::log::{topics, Topic, SOFTWARE};
 use crate::RtError;
@@ -44,11 +45,43 @@ pub fn parse_address(spec: &str) -> Result<(String, u16), RtError> {
     Ok((host, port))
 }
 
+/// The run record, sent once at the start: replayed to every viewer that
+/// subscribes later, so a late viewer still sees rig, controller and start.
+struct RunReplay {
+    channel: Arc<RawChannel>,
+    /// (message, log time [ns]) once sent; the lock also orders a send against a subscription
+    record: Mutex<Option<(Vec<u8>, u64)>>,
+}
+
+impl RunReplay {
+    fn send(&self, data: &[u8], time_ns: u64) {
+        let mut rec = self.record.lock().unwrap_or_else(|e| e.into_inner());
+        self.channel.log_with_meta(data, PartialMetadata { log_time: Some(time_ns) });
+        *rec = Some((data.to_vec(), time_ns));
+    }
+}
+
+struct Listener(Arc<RunReplay>);
+
+impl ServerListener for Listener {
+    fn on_subscribe(&self, client: Client, channel: ChannelView) {
+        if channel.id() != self.0.channel.id() {
+            return;
+        }
+        // a viewer subscribed before the send got it with everyone; after it, it gets it here
+        let rec = self.0.record.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some((data, t)) = rec.as_ref() {
+            self.0.channel.log_with_meta_to_sink(data, PartialMetadata { log_time: Some(*t) }, client.sink_id());
+        }
+    }
+}
+
 /// A running Foxglove WebSocket server with the log's channels.
 pub struct LiveServer {
     /// keeps the channels and the server's sink bound together
     _context: Arc<Context>,
     channels: Vec<Arc<RawChannel>>,
+    run: Arc<RunReplay>,
     /// `None` once stopped
     handle: Option<WebSocketServerHandle>,
     host: String,
@@ -70,14 +103,16 @@ impl LiveServer {
                 .map_err(|e| RtError::Io(format!("--live: channel {topic}: {e}")))?;
             channels.push(ch);
         }
+        let run = Arc::new(RunReplay { channel: channels[Topic::Run as usize].clone(), record: Mutex::new(None) });
         let handle = WebSocketServer::new()
+            .listener(Arc::new(Listener(run.clone())))
             .name(SOFTWARE)
             .context(&context)
             .bind(host.clone(), port)
             .message_backlog_size(CLIENT_BACKLOG_MESSAGES)
             .start_blocking()
             .map_err(|e| RtError::Input(format!("--live: cannot listen on {host}:{port}: {e}; allowed: a local address and a free port")))?;
-        Ok(LiveServer { _context: context, channels, handle: Some(handle), host })
+        Ok(LiveServer { _context: context, channels, run, handle: Some(handle), host })
     }
 
     /// The port it listens on (the chosen one for port 0).
@@ -98,7 +133,10 @@ impl LiveServer {
 
     /// Publishes one message (dropped when no client subscribes to `topic`).
     pub fn message(&self, topic: Topic, time_ns: u64, data: &[u8]) {
-        self.channels[topic as usize].log_with_meta(data, foxglove::PartialMetadata { log_time: Some(time_ns) });
+        if topic == Topic::Run {
+            return self.run.send(data, time_ns);
+        }
+        self.channels[topic as usize].log_with_meta(data, PartialMetadata { log_time: Some(time_ns) });
     }
 
     /// Closes the connections, after a linger that lets the queued messages
