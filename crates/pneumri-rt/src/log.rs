@@ -280,6 +280,9 @@ impl StatusLine {
     }
 }
 
+/// Receives each message: (topic, log time [ns since the Unix epoch], JSON).
+pub type MessageSink<'a> = dyn FnMut(Topic, u64, &[u8]) -> Result<(), RtError> + 'a;
+
 /// Turns the loop's items into messages (topic, Unix-epoch log time [ns],
 /// JSON), the one place that stamps times, so every sink sees the same.
 pub struct Messages {
@@ -309,7 +312,7 @@ impl Messages {
         self.last_ns
     }
 
-    fn run_record(&mut self, out: &mut dyn FnMut(Topic, u64, &[u8]) -> Result<(), RtError>) -> Result<(), RtError> {
+    fn run_record(&mut self, out: &mut MessageSink<'_>) -> Result<(), RtError> {
         self.run_sent = true;
         let (start_utc, start_ns) = match self.t0_unix_ns {
             Some(t0) => (json_str(&iso8601_utc(t0)), t0.to_string()),
@@ -323,7 +326,7 @@ impl Messages {
     }
 
     /// Hands the messages of `item` to `out` (the run record comes first, once).
-    pub fn item(&mut self, item: &LogItem, out: &mut dyn FnMut(Topic, u64, &[u8]) -> Result<(), RtError>) -> Result<(), RtError> {
+    pub fn item(&mut self, item: &LogItem, out: &mut MessageSink<'_>) -> Result<(), RtError> {
         if let LogItem::Start { t0_unix_ns } = item {
             self.t0_unix_ns = Some(*t0_unix_ns);
             self.last_ns = *t0_unix_ns;
@@ -357,7 +360,7 @@ impl Messages {
     }
 
     /// The run record, if no item brought it (the loop never started).
-    pub fn finish(&mut self, out: &mut dyn FnMut(Topic, u64, &[u8]) -> Result<(), RtError>) -> Result<(), RtError> {
+    pub fn finish(&mut self, out: &mut MessageSink<'_>) -> Result<(), RtError> {
         if self.run_sent {
             return Ok(());
         }
