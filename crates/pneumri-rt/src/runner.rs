@@ -320,12 +320,13 @@ fn run_loop(
     let mut consecutive = 0u32;
     let mut fault: Option<FaultRecord> = None;
     let t0 = now_ns();
-    if tx.push(LogItem::Start { t0_unix_ns: log::unix_now_ns() }).is_err() {
-        end.dropped_records += 1;
-    }
     let mut deadline = t0;
     let mut prev_wake = t0 - period_ns;
     let _ = sup.start(0.0);
+    // the wall clock at t0 (a few µs later): the time base of the log
+    if tx.push(LogItem::Start { t0_unix_ns: log::unix_now_ns() }).is_err() {
+        end.dropped_records += 1;
+    }
     let mut tick: u64 = 0;
     let mut vented = false;
     loop {

@@ -25,8 +25,8 @@ def register(sub) -> None:
     p.add_argument("--hold-s", type=float, default=10.0, help="for a CSV profile: hold after the last row [s]")
     p.add_argument("--duration-s", type=float, help="cut the profile short after this many seconds")
     p.add_argument("--log", help="MCAP log file to write")
+    p.add_argument("--live", metavar="[HOST:]PORT", help="stream the log's channels to the Foxglove app while the run goes: WebSocket at ws://HOST:PORT for 'Open connection' (HOST default 127.0.0.1; PORT 0: a free one); docs/rt.md")
     p.add_argument("--fault", action="append", default=[], metavar="NAME@T_S[:PARAM]", help="(self-started virtual rig) inject a fault at plant time T_S: encoder_glitch, encoder_frozen, drop_replies, valve_stuck, nonfinite_force, encoder_offset")
-    p.add_argument("--live", metavar="[HOST:]PORT", help="stream the log's channels to the Foxglove app (WebSocket, 'Open connection' ws://HOST:PORT; host default 127.0.0.1; port 0: any free one)")
     p.add_argument("--no-status", action="store_true", help="no live status line")
     p.add_argument("--json", action="store_true", help="print the run report as JSON")
     p.set_defaults(func=cmd_run)
@@ -146,8 +146,7 @@ def run(rig="desai2011", controller="smc1", profile="fig6", *, backend=None, add
 
     With `backend="virtual"` and no `address`, a virtual rig process is started
     for the run and stopped after it. A supervisor fault is reported in the
-    dict (`fault`, `fault_message`), not raised. `live="[HOST:]PORT"` streams
-    the log's channels to the Foxglove app while the run goes (docs/rt.md).
+    dict (`fault`, `fault_message`), not raised.
     """
     from pneumri import _core
     from pneumri.controllers import load_controller
@@ -164,8 +163,8 @@ def run(rig="desai2011", controller="smc1", profile="fig6", *, backend=None, add
     elif faults:
         raise InputError("--fault: only with a virtual rig started by this run (no --address); send faults to a running rig with its own --fault")
     try:
-        return _core.rt_run(rig._rig, ctrl._cfg, prof._profile, backend=backend, address=address,
-                            log=None if log is None else str(log), duration_s=duration_s, status=status, live=live,
+        return _core.rt_run(rig._rig, ctrl._cfg, prof._profile, backend=backend, address=address, live=live,
+                            log=None if log is None else str(log), duration_s=duration_s, status=status,
                             controller_name=str(controller) if isinstance(controller, str) else ctrl.kind)
     finally:
         if proc is not None:
@@ -187,9 +186,9 @@ def cmd_run(args) -> int:
     if args.address and args.fault:
         raise InputError("--fault: with --address the rig is not started here; pass --fault to `pneumri virtual-rig`")
     try:
-        report = run(rig, args.controller if not args.controller_overrides else _ctrl(args), _profile(args),
+        report = run(rig, args.controller if not args.controller_overrides else _ctrl(args), _profile(args), live=args.live,
                      backend=args.backend, address=args.address, log=args.log, duration_s=args.duration_s,
-                     faults=args.fault, status=not args.no_status and not args.json, live=args.live)
+                     faults=args.fault, status=not args.no_status and not args.json)
     except RuntimeError as exc:
         if isinstance(exc, RigFault):
             raise
