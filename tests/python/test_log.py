@@ -97,10 +97,13 @@ def test_record_times_are_the_start_plus_run_time(faulted_run):
     assert fault[1] == t0 + round(fault[4]["t"] * 1e9)
     # the end record comes after every tick, stamped with the last one's time
     assert recs[-1][1] == ticks[-1][1]
-    # the ISO 8601 start is the same instant as the nanoseconds (to Python's microseconds)
+    # the ISO 8601 start is the same instant as the nanoseconds: Python's calendar
+    # to the microsecond (integer arithmetic), the fraction's digits to the nanosecond
     utc = datetime.datetime.fromisoformat(run_doc["start_utc"])
     assert utc.tzinfo is not None and utc.utcoffset() == datetime.timedelta(0)
-    assert abs(utc.timestamp() * 1e6 - t0 / 1e3) < 1.0
+    epoch = datetime.datetime(1970, 1, 1, tzinfo=datetime.timezone.utc)
+    assert (utc - epoch) // datetime.timedelta(microseconds=1) == t0 // 1000
+    assert run_doc["start_utc"].endswith(f".{t0 % 10**9:09d}Z")
     # read_log keeps the run-relative time
     df = pneumri.read_log(log)
     assert 0.0 <= df["t_s"].iloc[0] < 0.002 and (df["t_s"].diff().iloc[1:] > 0).all()
