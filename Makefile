@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	@echo "==> setting up .venv: Python packages (pip; a minute or two on a fresh clone)"
 	$(PYTHON) -m venv $(VENV)
 	$(PIP) install --quiet --upgrade pip
-	$(PIP) install --progress-bar off "maturin>=1.7,<2" numpy pandas matplotlib scipy tqdm pydicom mcap pyarrow pytest pyigtl hypothesis
+	$(PIP) install --progress-bar off "maturin>=1.7,<2" numpy pandas matplotlib scipy tqdm pydicom mcap pyarrow pytest pyigtl hypothesis websockets
 	touch $(STAMP)
 
 install: $(STAMP)

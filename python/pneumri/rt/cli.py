@@ -27,6 +27,7 @@ def register(sub) -> None:
     p.add_argument("--duration-s", type=float, help="cut the profile short after this many seconds")
     p.add_argument("--log", help="MCAP log file to write")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --log file")
+    p.add_argument("--live", metavar="[HOST:]PORT", help="stream the log's channels to the Foxglove app while the run goes: WebSocket at ws://HOST:PORT for 'Open connection' (HOST default 127.0.0.1; PORT 0: a free one); docs/rt.md")
     p.add_argument("--fault", action="append", default=[], metavar="NAME@T_S[:PARAM]", help="(self-started virtual rig) inject a fault at plant time T_S: encoder_glitch, encoder_frozen, drop_replies, valve_stuck, nonfinite_force, encoder_offset")
     p.add_argument("--no-status", action="store_true", help="no live status line")
     p.add_argument("--json", action="store_true", help="print the run report as JSON")
@@ -152,7 +153,7 @@ def stop_virtual_rig(proc: subprocess.Popen, address: str, rig_path: str) -> Non
 
 
 def run(rig="desai2011", controller="smc1", profile="fig6", *, backend=None, address=None, log=None,
-        duration_s=None, faults=(), status=False) -> dict:
+        duration_s=None, faults=(), status=False, live=None) -> dict:
     """Runs `controller` on `rig` in real time and returns the run report (a dict).
 
     With `backend="virtual"` and no `address`, a virtual rig process is started
@@ -174,7 +175,7 @@ def run(rig="desai2011", controller="smc1", profile="fig6", *, backend=None, add
     elif faults:
         raise InputError("--fault: only with a virtual rig started by this run (no --address); send faults to a running rig with its own --fault")
     try:
-        return _core.rt_run(rig._rig, ctrl._cfg, prof._profile, backend=backend, address=address,
+        return _core.rt_run(rig._rig, ctrl._cfg, prof._profile, backend=backend, address=address, live=live,
                             log=None if log is None else str(log), duration_s=duration_s, status=status,
                             controller_name=str(controller) if isinstance(controller, str) else ctrl.kind)
     finally:
@@ -223,7 +224,7 @@ def cmd_run(args) -> int:
     try:
         with log_file as log_tmp:
             try:
-                report = run(rig, controller, profile,
+                report = run(rig, controller, profile, live=args.live,
                              backend=args.backend, address=args.address, log=log_tmp, duration_s=args.duration_s,
                              faults=args.fault, status=not args.no_status and not args.json)
             except RuntimeError as exc:
