@@ -60,6 +60,16 @@ pub struct SafetySettings {
     pub frozen_error_m: f64,
     /// ... and |u| exceeds this [Pa]
     pub frozen_command_pa: f64,
+    /// motion watch: the modelled piston force must exceed this many times the
+    /// breakaway force at the measured position to demand motion [-] (> 1.4:
+    /// the real static friction may be 1.4× the rig file's; docs/rt.md)
+    pub motion_force_factor: f64,
+    /// motion watch: the travel the demanded motion must make before an
+    /// unchanged encoder is a fault [m] (NaN: 20 encoder counts)
+    pub motion_travel_m: f64,
+    /// motion watch: a valve outlet pressure reading this far from its modelled
+    /// response (eq. 1) is not following [Pa] (NaN: derived from the rig, docs/rt.md)
+    pub valve_tolerance_pa: f64,
     /// this many consecutive overruns are a fault [-]
     pub max_consecutive_overruns: u32,
     /// no fresh reading for this long is a fault [s]
@@ -79,6 +89,9 @@ impl Default for SafetySettings {
             frozen_time_s: 0.5,
             frozen_error_m: 0.002,
             frozen_command_pa: 20e3,
+            motion_force_factor: 1.5,
+            motion_travel_m: f64::NAN,
+            valve_tolerance_pa: f64::NAN,
             max_consecutive_overruns: 50,
             comm_timeout_s: 0.02,
             safe_hold_s: 1.0,
@@ -266,6 +279,17 @@ impl RtSettings {
             if !(v.is_finite() && v > 0.0) {
                 return bad(name, v.to_string(), "a finite number > 0");
             }
+        }
+        if !(s.motion_force_factor.is_finite() && s.motion_force_factor > crate::motion_watch::FRICTION_UNCERTAINTY) {
+            return bad("safety.motion_force_factor", s.motion_force_factor.to_string(), "a finite number > 1.4 (the real static friction may be 1.4x the rig file's)");
+        }
+        for (name, v) in [("safety.motion_travel_m", s.motion_travel_m), ("safety.valve_tolerance_pa", s.valve_tolerance_pa)] {
+            if !(v.is_nan() || (v.is_finite() && v > 0.0)) {
+                return bad(name, v.to_string(), "a finite number > 0, or nan (derived from the rig)");
+            }
+        }
+        if s.motion_travel_m.is_finite() && s.motion_travel_m >= rig.cylinder.stroke_m {
+            return bad("safety.motion_travel_m", s.motion_travel_m.to_string(), &format!("less than the stroke {} m", rig.cylinder.stroke_m));
         }
         if !(s.safe_hold_s.is_finite() && s.safe_hold_s >= 0.0) {
             return bad("safety.safe_hold_s", s.safe_hold_s.to_string(), "a finite number >= 0");

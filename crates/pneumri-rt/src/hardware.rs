@@ -10,7 +10,9 @@
 //! states `piston/position` (encoder counts, unwrapped), `force/z` (sensor
 //! volts), and, from a simulated plant only, `piston/position_true`,
 //! `piston/velocity_true`, `chamber1/pressure`, `chamber2/pressure`,
-//! `piston/friction`; commands `valve1/command`, `valve2/command` (gauge Pa as
+//! `piston/friction`, and, where the valves' actual-pressure monitors are wired
+//! (virtual rig; comedi with `valve_pressure_channels`), `valve1/pressure`,
+//! `valve2/pressure` (gauge Pa at the valve outlets, NaN when not measured); commands `valve1/command`, `valve2/command` (gauge Pa as
 //! realised by the card) and `valve1/volts`, `valve2/volts`.
 
 /// Lifecycle state of a backend.
@@ -43,6 +45,8 @@ pub const STATE_CHANNELS: &[&str] = &[
     "chamber1/pressure",
     "chamber2/pressure",
     "piston/friction",
+    "valve1/pressure",
+    "valve2/pressure",
 ];
 
 /// Names of the command channels.
@@ -65,6 +69,9 @@ pub struct Readings {
     pub p2_pa: f64,
     /// `piston/friction` [N] (simulated plants; NaN otherwise)
     pub friction_n: f64,
+    /// `valve1/pressure`, `valve2/pressure`: valve outlet pressures from the
+    /// valves' monitor outputs, gauge [Pa] (NaN: not measured)
+    pub valve_pressure_pa: [f64; 2],
 }
 
 impl Default for Readings {
@@ -77,6 +84,7 @@ impl Default for Readings {
             p1_pa: f64::NAN,
             p2_pa: f64::NAN,
             friction_n: f64::NAN,
+            valve_pressure_pa: [f64::NAN; 2],
         }
     }
 }
@@ -88,7 +96,7 @@ impl Readings {
     }
 
     /// The state channels in the order of `STATE_CHANNELS`.
-    pub fn channel_values(&self) -> [f64; 7] {
+    pub fn channel_values(&self) -> [f64; 9] {
         [
             self.counts as f64,
             self.force_volts,
@@ -97,6 +105,8 @@ impl Readings {
             self.p1_pa,
             self.p2_pa,
             self.friction_n,
+            self.valve_pressure_pa[0],
+            self.valve_pressure_pa[1],
         ]
     }
 }

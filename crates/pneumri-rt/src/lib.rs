@@ -17,6 +17,7 @@ pub mod config;
 pub mod hardware;
 pub mod log;
 pub mod mock;
+pub mod motion_watch;
 pub mod protocol;
 pub mod runner;
 pub mod supervisor;

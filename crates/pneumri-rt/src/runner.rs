@@ -291,7 +291,7 @@ fn run_loop(
     let count_m = rig.encoder.count_m;
     let force = settings.force.clone();
     let force_range = (rig.daq.ai_min_v, rig.daq.ai_max_v);
-    let mut sup = Supervisor::new(settings.safety.clone(), count_m);
+    let mut sup = Supervisor::new(settings.safety.clone(), count_m).watching(rig, period_s);
     let mut readings = Readings::default();
     let realise = |p1: f64, p2: f64| {
         let (_, v1, c1) = path.realise(p1);
@@ -340,6 +340,7 @@ fn run_loop(
             consecutive_overruns: consecutive,
             force_range_v: force_range,
             period_s: measured_period,
+            external_force_n: if force.to_controller { force_n } else { f64::NAN },
         };
         let mut new_fault = None;
         if fault.is_none() && (stop.load(Ordering::Relaxed) || StopSignals::requested()) {
@@ -379,6 +380,7 @@ fn run_loop(
             SupervisorState::Vented => vent_cmd,
         };
         let write_status: Status = if state == SupervisorState::Ok { hw.write(t, measured_period, &cmd) } else { hw.write_safe(&cmd) };
+        sup.commanded(t, cmd.valve_pa);
         if let (Status::Error(why), None) = (write_status, fault) {
             // the commands did not reach the valves: a fault like a failed read
             let cause = if why == "comm_lost" { FaultCause::CommLost } else { FaultCause::HardwareError };

@@ -10,6 +10,7 @@
 
 use crate::config::SafetySettings;
 use crate::hardware::{Readings, Status};
+use crate::motion_watch::{MotionFault, MotionWatch};
 
 /// Why the supervisor stopped a run. `as_str` is the cause string in logs,
 /// messages and exit reports.
@@ -21,8 +22,14 @@ pub enum FaultCause {
     VelocityLimit,
     /// encoder position changed by more than encoder_jump_m + velocity_limit_m_s × period in one tick
     EncoderJump,
-    /// encoder unchanged for frozen_time_s while the error and |u| are large
+    /// encoder unchanged while motion is demanded: for frozen_time_s with a large error and |u|,
+    /// or (motion watch) the modelled force demands motion with the valves following
     EncoderFrozen,
+    /// (motion watch) a valve's outlet pressure does not follow its command
+    ValveStuck,
+    /// (motion watch) the modelled force demands motion, the encoder does not change, and
+    /// there are no valve pressure readings to tell a frozen encoder from a stuck valve
+    NoMotion,
     /// a reading or the controller's output is NaN or infinite
     NonFiniteReading,
     /// a reading outside its sensor's range (force input outside the AI range)
@@ -46,6 +53,8 @@ impl FaultCause {
             FaultCause::VelocityLimit => "velocity_limit",
             FaultCause::EncoderJump => "encoder_jump",
             FaultCause::EncoderFrozen => "encoder_frozen",
+            FaultCause::ValveStuck => "valve_stuck",
+            FaultCause::NoMotion => "no_motion",
             FaultCause::NonFiniteReading => "nonfinite_reading",
             FaultCause::ReadingOutOfRange => "reading_out_of_range",
             FaultCause::Overruns => "overruns",
@@ -57,12 +66,24 @@ impl FaultCause {
     }
 
     /// What was measured and what was allowed, for the message.
-    fn describe(self, value: f64, limit: f64, detail: &str) -> String {
+    fn describe(self, value: f64, limit: f64, detail: &str, detail_value: f64) -> String {
         match self {
+            FaultCause::EncoderFrozen if detail == MODELLED_FORCE => format!(
+                "the modelled piston force {:.2} N exceeded {:.2} N (the demand threshold: motion_force_factor x breakaway there) for {:.3} s with the valves following, and the encoder did not change",
+                value, limit, detail_value
+            ),
+            FaultCause::ValveStuck => format!(
+                "{detail} is {:.1} kPa off its command's modelled response (tolerance {:.1} kPa) for {:.3} s",
+                value * 1e-3, limit * 1e-3, detail_value
+            ),
+            FaultCause::NoMotion => format!(
+                "the modelled piston force {:.2} N exceeded {:.2} N for {:.3} s and the encoder did not change: frozen encoder or stuck valve (no valve pressure readings to tell which)",
+                value, limit, detail_value
+            ),
             FaultCause::SoftLimit => format!("position {:.3} mm outside the soft limit {:.3} mm", value * 1e3, limit * 1e3),
             FaultCause::VelocityLimit => format!("velocity {:.1} mm/s beyond the limit {:.1} mm/s", value * 1e3, limit * 1e3),
             FaultCause::EncoderJump => format!("encoder jumped {:.3} mm in one tick (limit {:.3} mm)", value * 1e3, limit * 1e3),
-            FaultCause::EncoderFrozen => format!("encoder unchanged for {:.3} s with an error of {:.3} mm and a large command (limit {:.3} s)", value, detail_num(detail), limit),
+            FaultCause::EncoderFrozen => format!("encoder unchanged for {:.3} s with an error of {:.3} mm and a large command (limit {:.3} s)", value, detail_value * 1e3, limit),
             FaultCause::NonFiniteReading => format!("non-finite value {value} in {detail}"),
             FaultCause::ReadingOutOfRange => format!("{detail} = {value} outside its range (±{limit})"),
             FaultCause::Overruns => format!("{value} consecutive overruns (limit {limit})"),
@@ -74,9 +95,8 @@ impl FaultCause {
     }
 }
 
-fn detail_num(s: &str) -> f64 {
-    s.parse::<f64>().unwrap_or(f64::NAN) * 1e3
-}
+/// `FaultRecord::detail` of the motion watch's force-based faults.
+pub const MODELLED_FORCE: &str = "modelled force";
 
 /// A latched fault: what, when, the value and the limit.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -99,8 +119,7 @@ pub struct FaultRecord {
 impl FaultRecord {
     /// The human-readable message (allocates: never called in the loop).
     pub fn message(&self) -> String {
-        let detail = if self.detail_value.is_finite() { self.detail_value.to_string() } else { self.detail.to_string() };
-        format!("{}: {} at t = {:.3} s (tick {})", self.cause.as_str(), self.cause.describe(self.value, self.limit, &detail), self.t_s, self.tick)
+        format!("{}: {} at t = {:.3} s (tick {})", self.cause.as_str(), self.cause.describe(self.value, self.limit, self.detail, self.detail_value), self.t_s, self.tick)
     }
 }
 
@@ -153,6 +172,8 @@ pub struct TickInput<'a> {
     pub force_range_v: (f64, f64),
     /// measured period since the previous tick [s]
     pub period_s: f64,
+    /// measured external force on the piston, when the force sensor is trusted (`force.to_controller`) [N]; NaN otherwise
+    pub external_force_n: f64,
 }
 
 /// Fresh encoder readings kept for the measured velocity (a fixed ring: no
@@ -176,6 +197,8 @@ pub struct Supervisor {
     history_next: usize,
     /// the last measured velocity [m/s] (NaN before two fresh readings)
     measured_velocity_m_s: f64,
+    /// frozen encoder / stuck valve from the modelled force (None: not watching)
+    motion: Option<MotionWatch>,
 }
 
 impl Supervisor {
@@ -191,7 +214,47 @@ impl Supervisor {
             history_len: 0,
             history_next: 0,
             measured_velocity_m_s: f64::NAN,
+            motion: None,
         }
+    }
+
+    /// Adds the motion watch (frozen encoder, stuck valve) for `rig` at control period `period_s`.
+    pub fn watching(mut self, rig: &pneumri_core::Rig, period_s: f64) -> Self {
+        self.motion = Some(MotionWatch::new(rig, &self.settings, period_s));
+        self
+    }
+
+    /// The motion watch, if any.
+    pub fn motion_watch(&self) -> Option<&MotionWatch> {
+        self.motion.as_ref()
+    }
+
+    /// The valve commands written at `t_s` (gauge Pa as realised): the motion watch's model input.
+    pub fn commanded(&mut self, t_s: f64, valve_pa: [f64; 2]) {
+        if let Some(m) = self.motion.as_mut() {
+            m.commanded(t_s, valve_pa);
+        }
+    }
+
+    fn trip_motion(&mut self, f: MotionFault, t_s: f64, tick: u64) -> FaultRecord {
+        let limits = self.motion.as_ref().map(|m| (m.limits.valve_tolerance_pa, m.force_threshold()));
+        let (cause, value, limit, detail, for_s) = match f {
+            MotionFault::ValveStuck { index, error_pa, for_s } => (
+                FaultCause::ValveStuck,
+                error_pa,
+                limits.map_or(f64::NAN, |l| l.0),
+                if index == 0 { "valve1/pressure" } else { "valve2/pressure" },
+                for_s,
+            ),
+            MotionFault::EncoderFrozen { force_n, for_s } => (FaultCause::EncoderFrozen, force_n, limits.map_or(f64::NAN, |l| l.1), MODELLED_FORCE, for_s),
+            MotionFault::NoMotion { force_n, for_s } => (FaultCause::NoMotion, force_n, limits.map_or(f64::NAN, |l| l.1), MODELLED_FORCE, for_s),
+        };
+        let mut rec = self.trip(cause, t_s, tick, value, limit, detail);
+        if rec.cause == cause && rec.t_s == t_s {
+            rec.detail_value = for_s;
+            self.fault = Some(rec);
+        }
+        rec
     }
 
     /// The velocity the limit is checked on: encoder travel over the measured
@@ -234,6 +297,9 @@ impl Supervisor {
         self.history_len = 0;
         self.history_next = 0;
         self.measured_velocity_m_s = f64::NAN;
+        if let Some(m) = self.motion.as_mut() {
+            m.reset();
+        }
     }
 
     /// Starts supervising at time `t_s` (the first tick).
@@ -321,6 +387,12 @@ impl Supervisor {
         if i.position_m > s.soft_max_m {
             return Some(self.trip(FaultCause::SoftLimit, i.t_s, i.tick, i.position_m, s.soft_max_m, "piston/position"));
         }
+        if i.status == Status::Ok {
+            let found = self.motion.as_mut().and_then(|m| m.observe(i.t_s, r.counts, i.position_m, i.external_force_n, r.valve_pressure_pa));
+            if let Some(f) = found {
+                return Some(self.trip_motion(f, i.t_s, i.tick));
+            }
+        }
         None
     }
 
@@ -337,6 +409,13 @@ impl Supervisor {
         let still = i.t_s - self.last_change_t;
         if error > s.frozen_error_m && i.command_pa.abs() > s.frozen_command_pa {
             if still > s.frozen_time_s {
+                // a valve not following its command explains the standstill better than the encoder
+                if let Some((k, err)) = self.motion.as_ref().and_then(|m| m.valve_mismatch(i.t_s, 0.0)) {
+                    let mut f = self.trip(FaultCause::ValveStuck, i.t_s, i.tick, err, self.motion.as_ref().map_or(f64::NAN, |m| m.limits.valve_tolerance_pa), if k == 0 { "valve1/pressure" } else { "valve2/pressure" });
+                    f.detail_value = still;
+                    self.fault = Some(f);
+                    return Some(f);
+                }
                 let mut f = self.trip(FaultCause::EncoderFrozen, i.t_s, i.tick, still, s.frozen_time_s, "piston/position");
                 f.detail_value = error;
                 self.fault = Some(f);
@@ -381,6 +460,7 @@ mod tests {
             consecutive_overruns: 0,
             force_range_v: (-10.0, 10.0),
             period_s: 0.002,
+            external_force_n: f64::NAN,
         }
     }
 
