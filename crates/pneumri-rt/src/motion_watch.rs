@@ -45,6 +45,13 @@ impl ValveOutletModel {
         ValveOutletModel { valve: LeadLag { pole_rad_s: rig.valve.pole_rad_s, hf_gain: rig.valve.hf_gain }, w: initial, command: initial, t_s }
     }
 
+    /// Valves settled at `initial` again, at time `t_s`.
+    pub fn reset(&mut self, initial: [f64; 2], t_s: f64) {
+        self.w = initial;
+        self.command = initial;
+        self.t_s = t_s;
+    }
+
     /// Advances to `t_s` under the held commands (exact for a held input).
     pub fn advance_to(&mut self, t_s: f64) {
         let h = t_s - self.t_s;

@@ -2,17 +2,22 @@
 //! datagrams on loopback.
 //!
 //! Request, loop → rig, 32 bytes:
-//! `magic u32 = 0x5152_4E50 ("PNRQ") | version u16 = 1 | kind u16 | seq u32 | arg u32 | a f64 | b f64`
+//! `magic u32 = 0x5152_4E50 ("PNRQ") | version u16 = 2 | kind u16 | seq u32 | arg u32 | a f64 | b f64`
 //!
-//! Reply, rig → loop, 72 bytes:
-//! `magic u32 = 0x5052_4E50 ("PNRP") | version u16 = 1 | kind u16 | seq u32 | counter u32 (24-bit raw, wraps) |
-//!  t_s f64 | force_v f64 | x_true_m f64 | v_true_m_s f64 | p1_pa f64 | p2_pa f64 | friction_n f64`
+//! Reply, rig → loop, 88 bytes:
+//! `magic u32 = 0x5052_4E50 ("PNRP") | version u16 = 2 | kind u16 | seq u32 | counter u32 (24-bit raw, wraps) |
+//!  t_s f64 | force_v f64 | x_true_m f64 | v_true_m_s f64 | p1_pa f64 | p2_pa f64 | friction_n f64 |
+//!  valve1_pa f64 | valve2_pa f64`
+//!
+//! Version 2 added the valve outlet pressures (the valves' monitor outputs).
+//! Datagrams of another version or length are ignored, so a loop and a rig of
+//! different versions do not talk (the loop reports the rig as not answering).
 
 pub const REQUEST_MAGIC: u32 = u32::from_le_bytes(*b"PNRQ");
 pub const REPLY_MAGIC: u32 = u32::from_le_bytes(*b"PNRP");
-pub const VERSION: u16 = 1;
+pub const VERSION: u16 = 2;
 pub const REQUEST_LEN: usize = 32;
-pub const REPLY_LEN: usize = 72;
+pub const REPLY_LEN: usize = 88;
 
 /// Request kinds.
 pub mod kind {
@@ -101,6 +106,10 @@ pub struct Reply {
     pub p1_pa: f64,
     pub p2_pa: f64,
     pub friction_n: f64,
+    /// valve 1 outlet pressure (its actual-pressure monitor), gauge [Pa]
+    pub valve1_pa: f64,
+    /// valve 2 outlet pressure, gauge [Pa]
+    pub valve2_pa: f64,
 }
 
 impl Reply {
@@ -110,7 +119,7 @@ impl Reply {
         buf[6..8].copy_from_slice(&self.kind.to_le_bytes());
         buf[8..12].copy_from_slice(&self.seq.to_le_bytes());
         buf[12..16].copy_from_slice(&self.counter.to_le_bytes());
-        for (i, v) in [self.t_s, self.force_v, self.x_true_m, self.v_true_m_s, self.p1_pa, self.p2_pa, self.friction_n].iter().enumerate() {
+        for (i, v) in [self.t_s, self.force_v, self.x_true_m, self.v_true_m_s, self.p1_pa, self.p2_pa, self.friction_n, self.valve1_pa, self.valve2_pa].iter().enumerate() {
             buf[16 + 8 * i..24 + 8 * i].copy_from_slice(&v.to_le_bytes());
         }
     }
@@ -131,6 +140,8 @@ impl Reply {
             p1_pa: f(4),
             p2_pa: f(5),
             friction_n: f(6),
+            valve1_pa: f(7),
+            valve2_pa: f(8),
         })
     }
 }

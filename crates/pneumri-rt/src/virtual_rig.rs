@@ -62,6 +62,9 @@ pub struct VirtualRig {
     active: ActiveFaults,
     schedule: Vec<FaultPlan>,
     last_counts: i64,
+    /// the valves' actual-pressure monitors (eq. 1 of what the valves really got)
+    valve_monitors: crate::motion_watch::ValveOutletModel,
+    balanced_pa: [f64; 2],
 }
 
 impl VirtualRig {
@@ -86,6 +89,8 @@ impl VirtualRig {
             active: ActiveFaults::default(),
             schedule: Vec::new(),
             last_counts,
+            valve_monitors: crate::motion_watch::ValveOutletModel::new(rig, rig.balanced_pressures_pa(), 0.0),
+            balanced_pa: rig.balanced_pressures_pa(),
         })
     }
 
@@ -105,6 +110,7 @@ impl VirtualRig {
         self.active = ActiveFaults::default();
         self.schedule = self.planned.clone();
         self.last_counts = self.plant.encoder_counts(&self.state);
+        self.valve_monitors.reset(self.balanced_pa, 0.0);
     }
 
     /// Advances the plant to the wall-clock time in whole control periods;
@@ -161,6 +167,8 @@ impl VirtualRig {
             self.active.glitch_counts = 0;
         }
         let (p1, p2) = self.plant.chamber_pressures(&self.state);
+        self.valve_monitors.advance_to(self.state.t_s);
+        let [valve1_pa, valve2_pa] = self.valve_monitors.outlet();
         let force_v = if self.active.nonfinite_force {
             f64::NAN
         } else {
@@ -177,6 +185,8 @@ impl VirtualRig {
             p1_pa: p1,
             p2_pa: p2,
             friction_n: self.state.piston.friction_n,
+            valve1_pa,
+            valve2_pa,
         }
     }
 
@@ -221,6 +231,7 @@ impl VirtualRig {
                         let (p1, p2) = (self.valve.pressure_for(req.a), self.valve.pressure_for(req.b));
                         if p1.is_finite() && p2.is_finite() {
                             self.plant.set_commands(&mut self.state, p1, p2);
+                            self.valve_monitors.set(self.state.t_s, [p1, p2]);
                         }
                     }
                     None
@@ -378,6 +389,7 @@ impl Hardware for VirtualHardware {
                     out.p1_pa = r.p1_pa;
                     out.p2_pa = r.p2_pa;
                     out.friction_n = r.friction_n;
+                    out.valve_pressure_pa = [r.valve1_pa, r.valve2_pa];
                     return Status::Ok;
                 }
                 Err(e) => return io_status(&e),
