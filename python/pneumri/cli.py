@@ -6,15 +6,24 @@ Heavy imports (the Rust core, matplotlib, pandas) happen inside the handlers so
 that `pneumri --help` is instant.
 
 Exit codes: 0 success, 1 a run failed (a supervisor fault, a claim not met where
-the command says so), 2 bad input (`InputError`: the message names the field,
+the command says so), 130 interrupted (Ctrl-C/SIGTERM; for `pneumri run` an
+operator stop), 2 bad input (`InputError`: the message names the field,
 the value and what is allowed).
 """
 
 from __future__ import annotations
 
-import argparse
-import importlib
+import signal
 import sys
+
+# `pneumri run`: SIGINT/SIGTERM stay blocked (pending) from here until the Rust
+# runner installs its stop handler, so an early Ctrl-C is an operator stop at
+# the first tick instead of being lost (pneumri.rt.cli.cmd_run, docs/rt.md).
+if sys.argv[1:2] == ["run"]:
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+
+import argparse  # noqa: E402
+import importlib  # noqa: E402
 
 from pneumri.errors import InputError, RigFault
 
@@ -47,7 +56,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    try:
+        parser = build_parser()
+    except KeyboardInterrupt:
+        print("pneumri: interrupted", file=sys.stderr)
+        return 130
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()

@@ -114,10 +114,15 @@ impl PyVirtualRig {
         Ok(())
     }
 
-    /// Serves until a SHUTDOWN request or SIGINT/SIGTERM (GIL released).
+    /// Serves until a SHUTDOWN request or SIGINT/SIGTERM (GIL released), or,
+    /// with `parent_pid`, until that process is no longer this one's parent.
     /// Returns (requests, plant time [s]).
-    fn serve(&mut self, py: Python<'_>) -> PyResult<(u64, f64)> {
+    #[pyo3(signature = (parent_pid=None))]
+    fn serve(&mut self, py: Python<'_>, parent_pid: Option<u32>) -> PyResult<(u64, f64)> {
         let mut rig = self.inner.take().ok_or_else(|| PyRuntimeError::new_err("virtual rig already served"))?;
+        if let Some(pid) = parent_pid {
+            rig.watch_parent(pid);
+        }
         let stop = AtomicBool::new(false);
         let r = py.detach(|| rig.serve(&stop)).map_err(rt_err)?;
         Ok((r.requests, r.plant_time_s))

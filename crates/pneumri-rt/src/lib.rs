@@ -19,7 +19,9 @@ pub mod log;
 pub mod mock;
 pub mod motion_watch;
 pub mod protocol;
+pub mod rig_owner;
 pub mod runner;
+pub mod stop_early;
 pub mod supervisor;
 pub mod virtual_rig;
 

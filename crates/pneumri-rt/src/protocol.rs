@@ -33,6 +33,10 @@ pub mod kind {
     pub const SHUTDOWN: u16 = 5;
     /// is anyone there; acknowledged with the current state
     pub const PING: u16 = 6;
+    /// (reply only) refused: the rig serves another controller (`rig_owner`)
+    pub const BUSY: u16 = 7;
+    /// the owner lets the rig go; no reply
+    pub const RELEASE: u16 = 8;
 }
 
 /// Fault codes for `kind::INJECT`.

@@ -163,6 +163,8 @@ fn profile_json(p: &Profile) -> String {
 
 /// Runs the loop to the end of the profile, a fault or a stop.
 pub fn run(mut opts: RunOptions) -> Result<RunReport, RtError> {
+    // before anything slow: a stop from now on is honoured at the first tick
+    let _signals = crate::stop_early::install();
     let rig = opts.rig.clone();
     let settings = RtSettings::from_rig(&rig)?;
     let backend = opts.backend.unwrap_or(settings.backend);
@@ -206,7 +208,7 @@ pub fn run(mut opts: RunOptions) -> Result<RunReport, RtError> {
         Some(p) => Some(McapLog::create(p, &run_info)?),
         None => None,
     };
-    hw.configure().map_err(RtError::Hardware)?;
+    hw.configure().map_err(crate::rig_owner::classify)?;
 
     let (tx, rx) = rtrb::RingBuffer::<LogItem>::new(settings.log_queue_ticks);
     let logger = log::spawn_logger(log, rx, opts.status);

@@ -65,6 +65,10 @@ pub struct VirtualRig {
     /// the valves' actual-pressure monitors (eq. 1 of what the valves really got)
     valve_monitors: crate::motion_watch::ValveOutletModel,
     balanced_pa: [f64; 2],
+    /// one controller at a time
+    owner: crate::rig_owner::Owner,
+    /// stop serving when this process is no longer our parent (None: don't watch)
+    parent_pid: Option<u32>,
 }
 
 impl VirtualRig {
@@ -91,11 +95,18 @@ impl VirtualRig {
             last_counts,
             valve_monitors: crate::motion_watch::ValveOutletModel::new(rig, rig.balanced_pressures_pa(), 0.0),
             balanced_pa: rig.balanced_pressures_pa(),
+            owner: crate::rig_owner::Owner::new(settings.safety.comm_timeout_s),
+            parent_pid: None,
         })
     }
 
     pub fn local_addr(&self) -> SocketAddr {
         self.socket.local_addr().expect("bound socket has an address")
+    }
+
+    /// Serve only while `pid` is this process's parent (a self-started rig dies with its `pneumri run`).
+    pub fn watch_parent(&mut self, pid: u32) {
+        self.parent_pid = Some(pid);
     }
 
     /// Plans a fault (kept across RESETs: it fires at `at_s` of every run).
@@ -195,12 +206,20 @@ impl VirtualRig {
         let mut buf = [0u8; 256];
         let mut out = [0u8; REPLY_LEN];
         let mut report = ServeReport::default();
-        let _signals = crate::runner::StopSignals::install();
+        let _signals = crate::stop_early::install();
+        if let Some(pid) = self.parent_pid {
+            if !crate::stop_early::die_with_parent(pid) {
+                return Ok(report);
+            }
+        }
         // the plant stands in for physics: pace it like the loop when permitted (quietly otherwise)
         let mut setup = crate::clock::RtSetup::default();
         crate::clock::request_fifo(70, &mut setup);
         loop {
             if stop.load(Ordering::Relaxed) || crate::runner::StopSignals::requested() {
+                break;
+            }
+            if self.parent_pid.is_some_and(|p| !crate::stop_early::parent_alive(p)) {
                 break;
             }
             let (n, peer) = match self.socket.recv_from(&mut buf) {
@@ -211,6 +230,15 @@ impl VirtualRig {
                 Err(e) => return Err(RtError::Io(format!("virtual rig: {e}"))),
             };
             let Some(req) = Request::decode(&buf[..n]) else { continue };
+            match self.owner.admit(peer, req.kind, now_ns()) {
+                crate::rig_owner::Admit::Serve => {}
+                crate::rig_owner::Admit::Drop => continue,
+                crate::rig_owner::Admit::Busy => {
+                    Reply { kind: kind::BUSY, seq: req.seq, ..Reply::default() }.encode(&mut out);
+                    let _ = self.socket.send_to(&out, peer);
+                    continue;
+                }
+            }
             report.requests += 1;
             if req.kind == kind::RESET {
                 self.restart();
@@ -323,6 +351,30 @@ impl VirtualHardware {
     }
 }
 
+impl VirtualHardware {
+    fn check_not_busy(&self, r: &Reply) -> Result<(), String> {
+        if r.kind == kind::BUSY {
+            return Err(format!(
+                "--address: the virtual rig at {} {} (a rig serves one controller at a time); allowed: a rig no other run uses (wait for that run to end, or start another `pneumri virtual-rig`)",
+                self.address,
+                crate::rig_owner::BUSY_MESSAGE
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl Drop for VirtualHardware {
+    /// Lets the rig go for the next controller.
+    fn drop(&mut self) {
+        if let Some(sock) = self.socket.as_ref() {
+            let mut buf = [0u8; REQUEST_LEN];
+            Request { kind: kind::RELEASE, seq: self.seq.wrapping_add(1), arg: 0, a: 0.0, b: 0.0 }.encode(&mut buf);
+            let _ = sock.send(&buf);
+        }
+    }
+}
+
 impl Hardware for VirtualHardware {
     fn name(&self) -> &'static str {
         "virtual"
@@ -334,11 +386,13 @@ impl Hardware for VirtualHardware {
         let sock = UdpSocket::bind(local).map_err(|e| e.to_string())?;
         sock.connect(target).map_err(|e| e.to_string())?;
         self.socket = Some(sock);
-        self.exchange(kind::PING, self.connect_timeout).map(|_| ())
+        let r = self.exchange(kind::PING, self.connect_timeout)?;
+        self.check_not_busy(&r)
     }
 
     fn activate(&mut self) -> Result<(), String> {
         let r = self.exchange(kind::RESET, self.connect_timeout)?;
+        self.check_not_busy(&r)?;
         self.counts = unwrap_counter(0, r.counter as u64, self.counter_bits);
         self.first = true;
         let sock = self.socket.as_ref().ok_or("not configured")?;

@@ -5,9 +5,9 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 from pneumri.errors import InputError, RigFault
@@ -36,6 +36,8 @@ def register(sub) -> None:
     p.add_argument("--address", default="127.0.0.1:47600", help="UDP address to listen on (port 0: pick a free one; default 127.0.0.1:47600)")
     p.add_argument("--fault", action="append", default=[], metavar="NAME@T_S[:PARAM]", help="inject a fault at plant time T_S of every run")
     p.add_argument("--quiet", action="store_true", help="no 'stopped' line on stderr at the end (`pneumri run` starts its rig so)")
+    p.add_argument("--rig-stdin", action="store_true", help="read the rig TOML from stdin instead of --rig (`pneumri run` starts its rig so: no temporary file)")
+    p.add_argument("--parent-pid", type=int, help="stop serving when process PARENT_PID is no longer this one's parent (`pneumri run` starts its rig so: it dies with the run)")
     p.set_defaults(func=cmd_virtual_rig)
 
     p = sub.add_parser("log", help="inspect a run log (MCAP)")
@@ -71,14 +73,21 @@ def cmd_virtual_rig(args) -> int:
     from pneumri import _core
     from pneumri.rig import load_rig
 
-    rig = load_rig(args.rig, args.overrides)
+    if args.rig_stdin:
+        from pneumri import _core as core
+        from pneumri.rig import Rig
+
+        rig = Rig(core.Rig(sys.stdin.read(), []), "<stdin>").with_overrides(args.overrides)
+    else:
+        rig = load_rig(args.rig, args.overrides)
     faults = [_parse_fault(f) for f in args.fault]
     server = _core.VirtualRig(rig._rig, args.address)
     for name, t, param in faults:
         server.plan_fault(name, t, param)
     # the first line is machine-read by `pneumri run`
-    print(f"virtual rig {rig.name} listening on {server.address}", flush=True)
-    requests, plant_t = server.serve()
+    # (a parent that went away while the rig started: the line is dropped, and serve returns at once)
+    _out(f"virtual rig {rig.name} listening on {server.address}")
+    requests, plant_t = server.serve(parent_pid=args.parent_pid)
     if not args.quiet:
         print(f"virtual rig stopped after {requests} requests, plant time {plant_t:.3f} s", file=sys.stderr)
     return 0
@@ -98,20 +107,29 @@ def _out(text: str) -> None:
 
 def start_virtual_rig(rig, faults: list[str] = (), timeout_s: float = 20.0) -> tuple[subprocess.Popen, str, str]:
     """Starts `python -m pneumri virtual-rig` on a free loopback port with `rig`.
-    Returns (process, address, rig file path to delete)."""
-    fd, rig_path = tempfile.mkstemp(prefix="pneumri-rig-", suffix=".toml")
-    with os.fdopen(fd, "w") as f:
-        f.write(rig.to_toml())
-    cmd = [sys.executable, "-m", "pneumri", "virtual-rig", "--rig", rig_path, "--address", "127.0.0.1:0", "--quiet"]
+    Returns (process, address, "") (the last item was a temporary rig file; there is none now).
+
+    The rig TOML goes through the child's stdin, so no file is left behind
+    whatever happens to either process. The child dies with this process: it
+    watches its parent (`--parent-pid`: a parent-death signal plus a check in its
+    serve loop), so a `kill -9` of `pneumri run` does not leave it running. It
+    runs in its own session, so a Ctrl-C at the terminal reaches only the run,
+    which stops as an operator stop and then shuts the rig down."""
+    cmd = [sys.executable, "-m", "pneumri", "virtual-rig", "--rig-stdin", "--address", "127.0.0.1:0", "--quiet",
+           "--parent-pid", str(os.getpid())]
     for spec in faults:
         cmd += ["--fault", spec]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        proc.stdin.write(rig.to_toml())
+        proc.stdin.close()
+    except BrokenPipeError:
+        pass
     line = proc.stdout.readline() if proc.stdout else ""
     if " listening on " not in line:
         proc.kill()
-        os.unlink(rig_path)
         raise RigFault(f"the virtual rig did not start (exit code {proc.wait()})")
-    return proc, line.strip().rsplit(" ", 1)[-1], rig_path
+    return proc, line.strip().rsplit(" ", 1)[-1], ""
 
 
 def stop_virtual_rig(proc: subprocess.Popen, address: str, rig_path: str) -> None:
@@ -133,10 +151,11 @@ def stop_virtual_rig(proc: subprocess.Popen, address: str, rig_path: str) -> Non
                 proc.wait()
     if proc.stdout:
         proc.stdout.close()
-    try:
-        os.unlink(rig_path)
-    except OSError:
-        pass
+    if rig_path:
+        try:
+            os.unlink(rig_path)
+        except OSError:
+            pass
 
 
 def run(rig="desai2011", controller="smc1", profile="fig6", *, backend=None, address=None, log=None,
@@ -178,7 +197,23 @@ def _has(rig, key: str) -> bool:
         return False
 
 
+# SIGINT/SIGTERM are blocked from the start of `cmd_run` until the Rust runner
+# has installed its stop handler (its first act) and unblocks them: a signal in
+# between stays pending and reaches that handler, an operator stop at the first
+# tick, instead of being lost.
+_STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+
 def cmd_run(args) -> int:
+    signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
+    try:
+        return _cmd_run(args)
+    finally:
+        # the runner unblocked them already; this covers the paths that never reached it
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
+
+
+def _cmd_run(args) -> int:
     from pneumri.rig import load_rig
 
     rig = load_rig(args.rig, args.overrides)
@@ -201,6 +236,10 @@ def cmd_run(args) -> int:
         _out(f"{report['backend']}: {report['ticks']}/{report['expected_ticks']} ticks, {report['overruns']} overruns, "
               f"period jitter p99 {report['jitter_p99_s'] * 1e6:.0f} us, max {report['jitter_max_s'] * 1e6:.0f} us"
               + (f" -> {args.log}" if args.log else ""))
+    if report["fault"] == "operator_stop":
+        # not a fault of the rig: the exit code of an interrupted command, as for a Ctrl-C before the loop
+        print(f"pneumri: stopped: {report['fault_message']}", file=sys.stderr)
+        return 130
     if report["fault"]:
         raise RigFault(report["fault_message"])
     return 0
