@@ -14,7 +14,6 @@ import os
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -76,3 +75,113 @@ def test_frozen_encoder_and_stuck_valve_trip_with_their_cause(tmp_path, controll
     assert ((held["valve1_command_kpa"] * a1 - held["valve2_command_kpa"] * a2).abs() * 1e3 < 0.05).all()
     vented = after[after["supervisor"] == "vented"]
     assert ((vented["valve1_command_kpa"] == 0) & (vented["valve2_command_kpa"] == 0)).all()
+
+
+def _children_of(pid: int) -> list[int]:
+    """Processes started with `--parent-pid PID` (the rig of run PID), alive or zombie-free."""
+    out = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            args = (d / "cmdline").read_bytes().split(b"\0")
+            state = (d / "stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if b"--parent-pid" in args and args[args.index(b"--parent-pid") + 1] == str(pid).encode() and state != "Z":
+            out.append(int(d.name))
+    return out
+
+
+def _hold_profile(tmp_path, end_s):
+    p = tmp_path / "hold.toml"
+    p.write_text(f"end_s = {end_s}\n[[step]]\nt_s = 0.1\nsetpoint_mm = 0.0\n")
+    return str(p)
+
+
+def _pneumri(*args):
+    return [sys.executable, "-m", "pneumri", *args]
+
+
+@pytest.mark.parametrize("backend", ["mock", "virtual"])
+@pytest.mark.parametrize("after_s", [0.05, 0.2, 0.5])
+def test_sigint_right_after_start_is_an_operator_stop(tmp_path, backend, after_s):
+    """SIGINT 0.05-0.5 s after `pneumri run` starts (imports, rig start-up, backend
+    set-up: before the loop runs) stops the run: exit 130 (an interrupted command,
+    as for a Ctrl-C at any later time), a clear message, no traceback, the run
+    does not complete, and the log records the operator stop."""
+    log = tmp_path / "stop.mcap"
+    p = subprocess.Popen(_pneumri("run", "--backend", backend, "--profile", _hold_profile(tmp_path, 10.0), "--log", str(log),
+                                  "--no-status", "--set", "hardware.safety.safe_hold_s=0.1"),
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(after_s)
+    t0 = time.monotonic()
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=60)
+    assert p.returncode == 130, err
+    assert "Traceback" not in err and "panicked" not in err, err
+    assert "operator_stop" in err or "interrupted" in err, err
+    # the whole 10 s profile did not run
+    assert time.monotonic() - t0 < 8.0
+    if log.exists():
+        df = pneumri.read_log(log)
+        f = df.attrs["faults"]
+        # the first fault is the stop (at tick 0 when the signal came before the loop), and
+        # everything from it on is the safe state
+        assert f and f[0]["cause"] == "operator_stop", f
+        assert (df[df["tick"] >= f[0]["tick"]]["supervisor"] != "ok").all()
+        assert len(df) < 5000
+    assert _children_of(p.pid) == []
+
+
+def test_kill_9_of_run_leaves_no_rig_and_no_temporary_file(tmp_path):
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    env = dict(os.environ, TMPDIR=str(tmp))
+    p = subprocess.Popen(_pneumri("run", "--backend", "virtual", "--profile", _hold_profile(tmp_path, 30.0), "--no-status"),
+                         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 20
+        while not _children_of(p.pid) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        rigs = _children_of(p.pid)
+        assert rigs, "the run did not start its virtual rig"
+        time.sleep(1.0)  # serving now
+    finally:
+        p.kill()
+        p.wait()
+    deadline = time.monotonic() + 5.0
+    while _children_of(p.pid) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert _children_of(p.pid) == [], "the virtual rig outlived its run by 5 s"
+    assert list(tmp.iterdir()) == []
+
+
+
+def test_a_virtual_rig_serves_one_controller_at_a_time(tmp_path):
+    """A second run against a rig that serves another is refused with exit 2 (a
+    setup the user must change: another address or wait; nothing ran) and a
+    message saying why; the first run is not disturbed; once it ends, the rig
+    takes the next controller."""
+    rig = pneumri.load_rig("desai2011", SETTINGS)
+    proc, address, _ = start_virtual_rig(rig)
+    try:
+        common = ["--backend", "virtual", "--address", address, "--no-status", "--json"] + sum((["--set", s] for s in SETTINGS), [])
+        first = subprocess.Popen(_pneumri("run", *common, "--profile", _hold_profile(tmp_path, 4.0)),
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        time.sleep(2.5)  # start-up (imports, configure, activate) and into the run
+        assert first.poll() is None
+        second = subprocess.run(_pneumri("run", *common, "--profile", _hold_profile(tmp_path, 1.0)), capture_output=True, text=True, timeout=60)
+        assert second.returncode == 2, second.stderr
+        assert "serving another controller" in second.stderr and address in second.stderr, second.stderr
+        assert "Traceback" not in second.stderr
+        out, err = first.communicate(timeout=60)
+        assert first.returncode == 0, err
+        import json
+
+        report = json.loads(out)
+        assert report["fault"] is None and report["ticks"] + report["skipped_ticks"] == report["expected_ticks"]
+        third = subprocess.run(_pneumri("run", *common, "--profile", _hold_profile(tmp_path, 0.3)), capture_output=True, text=True, timeout=60)
+        assert third.returncode == 0, third.stderr
+    finally:
+        stop_virtual_rig(proc, address, "")
