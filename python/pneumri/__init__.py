@@ -6,6 +6,17 @@ need the compiled core (for example `pneumri.mri`) import quickly.
 
 from __future__ import annotations
 
+import sys as _sys
+
+# `pneumri run` (console script or `python -m pneumri run`): SIGINT/SIGTERM stay
+# blocked (pending) from the first line of the package until the Rust runner has
+# installed its stop handler, so an early Ctrl-C is an operator stop at the first
+# tick instead of a traceback or a lost signal (pneumri.rt.cli.cmd_run, docs/rt.md).
+if _sys.argv[1:2] == ["run"]:
+    import _signal
+
+    _signal.pthread_sigmask(_signal.SIG_BLOCK, {_signal.SIGINT, _signal.SIGTERM})
+
 import importlib
 from typing import Any
 

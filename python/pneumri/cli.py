@@ -13,17 +13,9 @@ the value and what is allowed).
 
 from __future__ import annotations
 
-import signal
+import argparse
+import importlib
 import sys
-
-# `pneumri run`: SIGINT/SIGTERM stay blocked (pending) from here until the Rust
-# runner installs its stop handler, so an early Ctrl-C is an operator stop at
-# the first tick instead of being lost (pneumri.rt.cli.cmd_run, docs/rt.md).
-if sys.argv[1:2] == ["run"]:
-    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
-
-import argparse  # noqa: E402
-import importlib  # noqa: E402
 
 from pneumri.errors import InputError, RigFault
 
