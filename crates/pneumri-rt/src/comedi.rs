@@ -118,6 +118,9 @@ pub struct ComediHardware {
     dev: *mut c_void,
     valves: [Option<Chan>; 2],
     force: Option<Chan>,
+    /// the valves' pressure monitors (None: not wired) and their volts → Pa scale
+    valve_monitors: [Option<Chan>; 2],
+    valve_map: pneumri_core::daq::ValveMap,
     counts: i64,
     first: bool,
 }
@@ -127,7 +130,7 @@ unsafe impl Send for ComediHardware {}
 
 impl ComediHardware {
     pub fn new(settings: ComediSettings, rig: &Rig) -> Result<Self, RtError> {
-        Ok(ComediHardware { settings, counter_bits: rig.encoder.counter_bits, daq: rig.daq.clone(), api: None, dev: std::ptr::null_mut(), valves: [None, None], force: None, counts: 0, first: true })
+        Ok(ComediHardware { settings, counter_bits: rig.encoder.counter_bits, daq: rig.daq.clone(), api: None, dev: std::ptr::null_mut(), valves: [None, None], force: None, valve_monitors: [None, None], valve_map: pneumri_core::daq::ValveMap::from_rig(rig), counts: 0, first: true })
     }
 
     fn chan(&self, api: &Api, subdev: u32, chan: u32, range: u32, what: &str) -> Result<Chan, String> {
@@ -206,6 +209,9 @@ impl Hardware for ComediHardware {
         }
         self.valves = [Some(v0), Some(v1)];
         self.force = Some(f);
+        for (i, &ch) in s.valve_pressure_channels.iter().enumerate().take(2) {
+            self.valve_monitors[i] = Some(self.chan(&api, s.ai_subdevice, ch, s.ai_range, if i == 0 { "valve 1 pressure input" } else { "valve 2 pressure input" })?);
+        }
         self.api = Some(api);
         Ok(())
     }
@@ -242,6 +248,16 @@ impl Hardware for ComediHardware {
             }
             // SAFETY: phys is the range comedilib gave for this channel.
             out.force_volts = unsafe { (api.to_phys)(v, &f.phys, f.maxdata) };
+        }
+        for (i, m) in self.valve_monitors.iter().enumerate() {
+            let Some(c) = m else { continue };
+            let mut v: LsamplT = 0;
+            // SAFETY: as above.
+            if unsafe { (api.data_read)(self.dev, c.subdev, c.chan, c.range, s.aref, &mut v) } < 0 {
+                return Status::Error("comedi_data_read(valve pressure) failed");
+            }
+            // SAFETY: as above. A rail reads NaN (comedilib), which the motion watch ignores.
+            out.valve_pressure_pa[i] = self.valve_map.pressure_for(unsafe { (api.to_phys)(v, &c.phys, c.maxdata) });
         }
         Status::Ok
     }

@@ -152,6 +152,10 @@ pub struct ComediSettings {
     /// analog-input subdevice of the force sensor (s626: 0)
     pub ai_subdevice: u32,
     pub force_channel: u32,
+    /// analog inputs of the valves' actual-pressure monitors (valve 1, valve 2) on `ai_subdevice`,
+    /// read as `valve1/pressure`, `valve2/pressure` with the valves' command scale
+    /// (0..valve.full_scale_v ↔ 0..valve.max_pressure_pa); empty: not wired (NaN)
+    pub valve_pressure_channels: Vec<u32>,
     pub ai_range: u32,
     /// analog reference (0 = AREF_GROUND)
     pub aref: u32,
@@ -169,6 +173,7 @@ impl Default for ComediSettings {
             ao_range: 0,
             ai_subdevice: 0,
             force_channel: 0,
+            valve_pressure_channels: Vec::new(),
             ai_range: 0,
             aref: 0,
         }
@@ -293,6 +298,10 @@ impl RtSettings {
         }
         if !(s.safe_hold_s.is_finite() && s.safe_hold_s >= 0.0) {
             return bad("safety.safe_hold_s", s.safe_hold_s.to_string(), "a finite number >= 0");
+        }
+        let vp = &self.comedi.valve_pressure_channels;
+        if !(vp.is_empty() || vp.len() == 2) {
+            return bad("comedi.valve_pressure_channels", format!("{vp:?}"), "[] (not wired) or two analog-input channels [valve 1, valve 2]");
         }
         if s.max_consecutive_overruns == 0 {
             return bad("safety.max_consecutive_overruns", "0".into(), "an integer >= 1");

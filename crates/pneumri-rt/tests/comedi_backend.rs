@@ -242,3 +242,28 @@ fn card_ranges_must_match_the_rig() {
     let e = m.configure().unwrap_err();
     assert!(e.contains("daq.ao") && e.contains("0x3fff"), "{e}");
 }
+
+#[test]
+fn valve_pressure_monitors_read_on_their_analog_inputs() {
+    let s = StandIn::new();
+    // not wired: NaN, so the motion watch cannot tell a frozen encoder from a stuck valve
+    let mut hw = backend(&rig(&[]));
+    let mut r = Readings::default();
+    assert_eq!(hw.read(0.0, 0.002, &mut r), Status::Ok);
+    assert!(r.valve_pressure_pa[0].is_nan() && r.valve_pressure_pa[1].is_nan());
+    // wired on AI 4 and 5: the valves' 0-10 V <-> 0-600 kPa scale
+    let mut hw = backend(&rig(&[("hardware.comedi.valve_pressure_channels", "[4, 5]")]));
+    for (c4, c5) in [(8192u32, 12000u32), (12288, 16382), (9000, 100)] {
+        s.set_ai(4, c4);
+        s.set_ai(5, c5);
+        assert_eq!(hw.read(0.0, 0.002, &mut r), Status::Ok);
+        for (i, code) in [c4, c5].into_iter().enumerate() {
+            let volts = V_MIN + (V_MAX - V_MIN) * code as f64 / ANALOG_MAXDATA;
+            let expect = volts.clamp(0.0, VALVE_FULL_SCALE_V) / VALVE_FULL_SCALE_V * VALVE_MAX_PA;
+            assert!((r.valve_pressure_pa[i] - expect).abs() < 1e-6, "valve {}: code {code}: {} Pa, expected {expect}", i + 1, r.valve_pressure_pa[i]);
+        }
+    }
+    // one channel is not a pair
+    let e = RtSettings::from_rig(&rig(&[("hardware.comedi.valve_pressure_channels", "[4]")])).unwrap_err();
+    assert!(e.to_string().contains("valve_pressure_channels"), "{e}");
+}
