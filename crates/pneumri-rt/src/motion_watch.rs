@@ -193,6 +193,11 @@ pub struct MotionWatch {
     mismatch_since: [f64; 2],
     /// each valve's |outlet reading − model| at the last reading [Pa]
     valve_error_pa: [f64; 2],
+    /// the measured valve outlets through the line (eq. 5: delay, then the line lag): the
+    /// chamber pressures the valves really make, to tell a stuck valve from a frozen encoder
+    measured_delayed: [HeldDelay; 2],
+    measured_line_w: [f64; 2],
+    measured_t_s: f64,
     last_force_n: f64,
     last_threshold_n: f64,
     /// the balanced pressures of t = 0 and the delay queues' capacity, for `reset`
@@ -224,6 +229,9 @@ impl MotionWatch {
             demand_sign: 0.0,
             mismatch_since: [f64::NAN; 2],
             valve_error_pa: [f64::NAN; 2],
+            measured_delayed: [HeldDelay::new(capacity, initial[0]), HeldDelay::new(capacity, initial[1])],
+            measured_line_w: initial,
+            measured_t_s: 0.0,
             last_force_n: f64::NAN,
             last_threshold_n: f64::NAN,
             initial,
@@ -244,6 +252,9 @@ impl MotionWatch {
         self.demand_sign = 0.0;
         self.mismatch_since = [f64::NAN; 2];
         self.valve_error_pa = [f64::NAN; 2];
+        self.measured_delayed = [HeldDelay::new(capacity, initial[0]), HeldDelay::new(capacity, initial[1])];
+        self.measured_line_w = initial;
+        self.measured_t_s = 0.0;
         self.last_force_n = f64::NAN;
     }
 
@@ -296,6 +307,7 @@ impl MotionWatch {
     /// measured). Call only for fresh readings (a stale one proves nothing).
     pub fn observe(&mut self, t_s: f64, counts: i64, position_m: f64, external_force_n: f64, valve_pa: [f64; 2]) -> Option<MotionFault> {
         self.advance_to(t_s);
+        let measured_force = self.measured_chamber_force(t_s, valve_pa, external_force_n);
         let l = &self.limits;
         // valves: does each outlet follow eq. (1) of its command?
         let model = self.outlet.outlet();
@@ -340,16 +352,48 @@ impl MotionWatch {
             let for_s = t_s - self.demand_since;
             if for_s > l.window_s {
                 let valves_read = valve_pa[0].is_finite() && valve_pa[1].is_finite();
-                return Some(if valves_read {
+                return Some(if !valves_read {
+                    MotionFault::NoMotion { force_n: force.abs(), for_s }
+                } else if measured_force * sign > threshold {
+                    // the valves really make the force: the slider moves and the encoder does not see it
                     MotionFault::EncoderFrozen { force_n: force.abs(), for_s }
                 } else {
-                    MotionFault::NoMotion { force_n: force.abs(), for_s }
+                    // the pressures the valves make do not demand the motion: blame the valve furthest off
+                    let index = if self.valve_error_pa[1] > self.valve_error_pa[0] { 1 } else { 0 };
+                    MotionFault::ValveStuck { index, error_pa: self.valve_error_pa[index], for_s }
                 });
             }
         } else {
             self.demand_since = f64::NAN;
         }
         None
+    }
+
+    /// The piston force the measured valve outlets make through the lines
+    /// (eq. 5 on the readings, held between them) at `t_s` [N]; NaN without readings.
+    fn measured_chamber_force(&mut self, t_s: f64, valve_pa: [f64; 2], external_force_n: f64) -> f64 {
+        if !(valve_pa[0].is_finite() && valve_pa[1].is_finite()) {
+            return f64::NAN;
+        }
+        let line = self.cascade.line;
+        let mut p = [0.0; 2];
+        for i in 0..2 {
+            let (delay, w) = (&mut self.measured_delayed[i], &mut self.measured_line_w[i]);
+            let mut t = self.measured_t_s;
+            while let Some((te, value)) = delay.next_before(t_s) {
+                let te = te.max(t);
+                advance_lead_lag(&line, delay.current, w, te - t);
+                t = te;
+                delay.current = value;
+                delay.pop();
+            }
+            advance_lead_lag(&line, delay.current, w, t_s - t);
+            p[i] = line.output(delay.current, *w);
+            delay.push(t_s + self.delay_s, valve_pa[i]);
+        }
+        self.measured_t_s = t_s;
+        let ext = if external_force_n.is_finite() { external_force_n } else { 0.0 };
+        p[0] * self.areas[0] - p[1] * self.areas[1] + ext
     }
 
     /// A valve whose outlet has not followed its model for at least `min_s`: (index, |error| [Pa]).

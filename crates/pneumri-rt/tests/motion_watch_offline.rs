@@ -123,13 +123,17 @@ enum Injected {
 /// really got (`with_valve_readings`). Returns (time, fault) of the first trip
 /// and the true travel at the fault [m].
 fn closed_loop(name: &str, fault: Injected, at_s: f64, with_valve_readings: bool, profile: &Profile) -> Option<(f64, MotionFault, f64)> {
+    closed_loop_with(name, fault, at_s, with_valve_readings, profile, &SafetySettings::default())
+}
+
+fn closed_loop_with(name: &str, fault: Injected, at_s: f64, with_valve_readings: bool, profile: &Profile, settings: &SafetySettings) -> Option<(f64, MotionFault, f64)> {
     let r = rig(&[]);
     let plant = Plant::new(&r).unwrap();
     let mut state = plant.initial_state();
     let mut c = ControllerConfig::builtin(name).unwrap().unwrap().build(&r);
     c.reset();
     let path = CommandPath::from_rig(&r);
-    let mut w = MotionWatch::new(&r, &SafetySettings::default(), plant.period_s);
+    let mut w = MotionWatch::new(&r, settings, plant.period_s);
     let mut monitors = ValveOutletModel::new(&r, r.balanced_pressures_pa(), 0.0);
     let mut frozen = None;
     let ticks = (profile.end_s / plant.period_s) as usize;
@@ -185,5 +189,19 @@ fn frozen_encoder_and_stuck_valve_trip_within_half_a_second_with_their_cause() {
                 eprintln!("{what}: {:.0} ms after {from_s} s: {f:?}", (t - from_s) * 1e3);
             }
         }
+    }
+}
+
+#[test]
+fn without_the_valve_check_the_valves_real_force_still_names_the_cause() {
+    // valve tolerance out of reach: only the no-motion demand trips, and the force the
+    // measured valve outlets make through the lines decides between the two causes
+    let settings = SafetySettings { valve_tolerance_pa: 1e9, ..SafetySettings::default() };
+    let profile = Profile::single_step(0.0, 0.010, 0.5, 2.0);
+    for name in CONTROLLERS {
+        let (_, f, _) = closed_loop_with(name, Injected::ValveStuck, 0.3, true, &profile, &settings).expect("detected");
+        assert!(matches!(f, MotionFault::ValveStuck { index: 0, .. }), "{name}: {f:?}");
+        let (_, f, _) = closed_loop_with(name, Injected::EncoderFrozen, 0.3, true, &profile, &settings).expect("detected");
+        assert!(matches!(f, MotionFault::EncoderFrozen { .. }), "{name}: {f:?}");
     }
 }
