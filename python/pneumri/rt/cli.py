@@ -77,7 +77,11 @@ def cmd_virtual_rig(args) -> int:
         from pneumri import _core as core
         from pneumri.rig import Rig
 
-        rig = Rig(core.Rig(sys.stdin.read(), []), "<stdin>").with_overrides(args.overrides)
+        try:
+            text = sys.stdin.buffer.read().decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise InputError(f"--rig-stdin: the rig file on stdin is not UTF-8 text ({exc.reason} at byte {exc.start}); allowed: a rig TOML file") from None
+        rig = Rig(core.Rig(text, []), "<stdin>").with_overrides(args.overrides)
     else:
         rig = load_rig(args.rig, args.overrides)
     faults = [_parse_fault(f) for f in args.fault]
