@@ -22,7 +22,10 @@ import pytest
 import pneumri
 from pneumri.rt.cli import run, start_virtual_rig, stop_virtual_rig
 
-CONTROLLERS = ["smc1", "smc2", "smc3", "pid"]
+from pneumri.controllers import builtin_controllers
+
+# every built-in controller: smc1, smc2, smc3, pid (and `precision` once it ships)
+CONTROLLERS = builtin_controllers()
 SETTINGS = ["hardware.safety.safe_hold_s=0.1", "hardware.safety.comm_timeout_s=0.1",
             "hardware.safety.max_consecutive_overruns=100000"]
 STEP_S = 0.5

@@ -13,7 +13,10 @@ use pneumri_rt::motion_watch::{MotionFault, MotionWatch, ValveOutletModel};
 use pneumri_core::daq::CommandPath;
 use pneumri_core::{Measurement, Plant};
 
-const CONTROLLERS: &[&str] = &["smc1", "smc2", "smc3", "pid"];
+/// Every built-in controller (smc1, smc2, smc3, pid, and any added later, e.g. `precision`).
+fn controllers() -> Vec<&'static str> {
+    pneumri_core::controller::BUILTIN_CONTROLLERS.iter().map(|(n, _)| *n).collect()
+}
 
 fn rig(over: &[(&str, String)]) -> Rig {
     let o: Vec<(String, String)> = over.iter().map(|(k, v)| (k.to_string(), v.clone())).collect();
@@ -96,7 +99,7 @@ fn no_false_trip_on_fig6_and_a_frozen_encoder_trips() {
     let plants = plants();
     let rigs: Vec<Rig> = plants.iter().map(|(_, r)| r.clone()).collect();
     let mut worst_all: f64 = 0.0;
-    for name in CONTROLLERS {
+    for name in controllers() {
         let cfg = ControllerConfig::builtin(name).unwrap().unwrap();
         let runs = simulate_batch_known(&rigs, &known, &cfg, &profile, true);
         for ((label, _), run) in plants.iter().zip(runs) {
@@ -169,7 +172,7 @@ fn frozen_encoder_and_stuck_valve_trip_within_half_a_second_with_their_cause() {
     // step 0 -> 10 mm at 0.5 s; faults during the move (0.55 s: within 0.5 s of the fault) and at rest
     // (0.3 s: within 0.5 s of the step)
     let profile = Profile::single_step(0.0, 0.010, 0.5, 2.0);
-    for name in CONTROLLERS {
+    for name in controllers() {
         for (fault, at_s, from_s) in [(Injected::EncoderFrozen, 0.55, 0.55), (Injected::EncoderFrozen, 0.3, 0.5), (Injected::ValveStuck, 0.55, 0.55), (Injected::ValveStuck, 0.3, 0.5)] {
             for valves in [true, false] {
                 if fault == Injected::ValveStuck && at_s > 0.5 && !valves {
@@ -198,7 +201,7 @@ fn without_the_valve_check_the_valves_real_force_still_names_the_cause() {
     // measured valve outlets make through the lines decides between the two causes
     let settings = SafetySettings { valve_tolerance_pa: 1e9, ..SafetySettings::default() };
     let profile = Profile::single_step(0.0, 0.010, 0.5, 2.0);
-    for name in CONTROLLERS {
+    for name in controllers() {
         let (_, f, _) = closed_loop_with(name, Injected::ValveStuck, 0.3, true, &profile, &settings).expect("detected");
         assert!(matches!(f, MotionFault::ValveStuck { index: 0, .. }), "{name}: {f:?}");
         let (_, f, _) = closed_loop_with(name, Injected::EncoderFrozen, 0.3, true, &profile, &settings).expect("detected");
