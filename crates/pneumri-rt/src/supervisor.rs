@@ -421,9 +421,11 @@ impl Supervisor {
                 self.fault = Some(f);
                 return Some(f);
             }
-        } else if still > s.frozen_time_s {
-            // quiet and near the target: standing still is legitimate; restart the clock
-            self.last_change_t = i.t_s - s.frozen_time_s;
+        } else {
+            // quiet or near the target: standing still is legitimate; the demand must last
+            // frozen_time_s from its start (restarting at t − frozen_time_s tripped at the
+            // first tick of the next setpoint step after a long hold: fig6 at 42 s)
+            self.last_change_t = i.t_s;
         }
         None
     }
@@ -584,6 +586,8 @@ mod tests {
         let f = tripped.expect("frozen encoder detected");
         assert_eq!(f.cause, FaultCause::EncoderFrozen);
         assert!(f.t_s - t0 <= 0.5 + 0.01, "detected after {} s", f.t_s - t0);
+        // ... and not before: the seconds of legitimate standstill before the demand do not count
+        assert!(f.t_s - t0 >= 0.5 - 0.002, "detected after {} s", f.t_s - t0);
         assert!(f.message().contains("encoder_frozen"));
     }
 
