@@ -4,11 +4,14 @@
 //! the watch's eq. 5 model) and on random rigs the watch and the controller do
 //! not know (mass, line delay with the line pole scaled 1/delay, friction, each
 //! × U(0.6, 1.4)); and, on the same traces with the encoder frozen during the
-//! first move, a trip within 0.5 s.
+//! first move, a trip within 0.5 s. The whole supervisor (every check) is also
+//! replayed over the same traces: no check trips on fig6.
 
 use pneumri_core::sim::simulate_batch_known;
 use pneumri_core::{ControllerConfig, Profile, Rig, Sample};
-use pneumri_rt::config::SafetySettings;
+use pneumri_rt::config::{RtSettings, SafetySettings};
+use pneumri_rt::supervisor::{FaultRecord, Supervisor, TickInput};
+use pneumri_rt::{Readings, Status};
 use pneumri_rt::motion_watch::{MotionFault, MotionWatch, ValveOutletModel};
 use pneumri_core::daq::CommandPath;
 use pneumri_core::{Measurement, Plant};
@@ -92,6 +95,41 @@ fn replay(known: &Rig, samples: &[Sample], frozen_from_s: f64) -> (Option<(f64, 
     (None, worst)
 }
 
+/// The whole supervisor (every check, the motion watch included) fed with the
+/// samples as the loop would, tick by tick.
+fn replay_supervisor(known: &Rig, samples: &[Sample]) -> Option<FaultRecord> {
+    let settings = RtSettings::from_rig(known).unwrap();
+    let mut sup = Supervisor::new(settings.safety.clone(), known.encoder.count_m).watching(known, settings.period_s);
+    sup.start(0.0).unwrap();
+    for (k, s) in samples.iter().enumerate() {
+        let readings = Readings { counts: (s.position_m / known.encoder.count_m).round() as i64, force_volts: 0.0, ..Readings::default() };
+        let mut i = TickInput {
+            t_s: s.t_s,
+            tick: k as u64,
+            status: Status::Ok,
+            readings: &readings,
+            position_m: s.position_m,
+            setpoint_m: s.setpoint_m,
+            velocity_m_s: f64::NAN,
+            command_pa: 0.0,
+            consecutive_overruns: 0,
+            force_range_v: (known.daq.ai_min_v, known.daq.ai_max_v),
+            period_s: settings.period_s,
+            external_force_n: f64::NAN,
+        };
+        if let Some(f) = sup.check_reading(&i) {
+            return Some(f);
+        }
+        i.command_pa = s.command_pa;
+        i.velocity_m_s = s.velocity_m_s;
+        if let Some(f) = sup.check_command(&i) {
+            return Some(f);
+        }
+        sup.commanded(s.t_s, [s.valve1_command_pa, s.valve2_command_pa]);
+    }
+    None
+}
+
 #[test]
 fn no_false_trip_on_fig6_and_a_frozen_encoder_trips() {
     let known = rig(&[]);
@@ -106,6 +144,8 @@ fn no_false_trip_on_fig6_and_a_frozen_encoder_trips() {
             let run = run.unwrap();
             let (fault, worst) = replay(&known, &run.samples, f64::INFINITY);
             assert!(fault.is_none(), "{name} on the {label} rig: false trip {fault:?}");
+            let fault = replay_supervisor(&known, &run.samples);
+            assert!(fault.is_none(), "{name} on the {label} rig: the supervisor tripped: {}", fault.unwrap().message());
             worst_all = worst_all.max(worst);
         }
     }
