@@ -3,9 +3,9 @@
 //! nominal rig, on the distributed-line rig (whose chamber pressures are not
 //! the watch's eq. 5 model) and on random rigs the watch and the controller do
 //! not know (mass, line delay with the line pole scaled 1/delay, friction, each
-//! × U(0.6, 1.4)); and, on the same traces with the encoder frozen during the
-//! first move, a trip within 0.5 s. The whole supervisor (every check) is also
-//! replayed over the same traces: no check trips on fig6.
+//! × U(0.6, 1.4)), and none of the whole supervisor's checks either; and, in a
+//! closed loop with the fault injected, a frozen encoder and a stuck valve trip
+//! within 0.5 s with their named cause.
 
 use pneumri_core::sim::simulate_batch_known;
 use pneumri_core::{ControllerConfig, Profile, Rig, Sample};
@@ -131,7 +131,7 @@ fn replay_supervisor(known: &Rig, samples: &[Sample]) -> Option<FaultRecord> {
 }
 
 #[test]
-fn no_false_trip_on_fig6_and_a_frozen_encoder_trips() {
+fn no_false_trip_on_fig6() {
     let known = rig(&[]);
     let profile = Profile::fig6();
     let plants = plants();
