@@ -174,10 +174,16 @@ mod tests {
         assert_eq!(f64::from_le_bytes(buf[16..24].try_into().unwrap()), 4.5);
         assert_eq!(Request::decode(&buf), Some(r));
         assert_eq!(Request::decode(&buf[..31]), None);
-        let p = Reply { kind: kind::READ, seq: 9, counter: 0xff_fffe, t_s: 1.0, force_v: 0.5, x_true_m: 0.01, ..Reply::default() };
+        let p = Reply { kind: kind::READ, seq: 9, counter: 0xff_fffe, t_s: 1.0, force_v: 0.5, x_true_m: 0.01, valve1_pa: 2.5e5, valve2_pa: 3.0e5, ..Reply::default() };
         let mut out = [0u8; REPLY_LEN];
         p.encode(&mut out);
         assert_eq!(&out[0..4], b"PNRP");
+        // version 2: the valve outlet pressures are the last two f64
+        assert_eq!(u16_at(&out, 4), 2);
+        assert_eq!(f64_at(&out, 72), 2.5e5);
+        assert_eq!(f64_at(&out, 80), 3.0e5);
+        // a version-1 reply (72 bytes) is not understood
+        assert_eq!(Reply::decode(&out[..72]), None);
         assert_eq!(Reply::decode(&out), Some(p));
     }
 }

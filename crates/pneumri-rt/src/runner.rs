@@ -229,7 +229,7 @@ pub fn run(mut opts: RunOptions) -> Result<RunReport, RtError> {
             // activate after the (slow) real-time setup, so the plant and the loop start together
             let out = match hw.activate() {
                 Ok(()) => Ok(run_loop(&rig_c, &settings_c, &controller, &profile_c, &mut hw, tx, &stop)),
-                Err(e) => Err(RtError::Hardware(e)),
+                Err(e) => Err(crate::rig_owner::classify(e)),
             };
             clock::unlock_memory(&setup);
             (out, setup, hw)
