@@ -114,8 +114,9 @@ impl MotionLimits {
     /// - Window = t + τ (the line delay again: the model's pressure timing may be off by the whole
     ///   delay) + comm_timeout (the plant may lag the loop's commands this long without a comm
     ///   fault) + 2 periods (a count change shows at the next fresh reading).
-    /// - Valve tolerance: the pressure error that shifts the force on the larger area by ΔF
-    ///   (ΔF / A1), plus 1 % of the valve's full scale (the monitor's accuracy, chosen).
+    /// - Valve tolerance: the outlet error whose force on the larger area is the demand margin
+    ///   (k − 1)·min F_b (an error below it cannot hide a demand), plus one analog-input code
+    ///   of the monitor reading.
     ///   Valve window: 3 / p_valve (eq. 1 within 5 % of a step) + comm_timeout + 2 periods.
     pub fn from_rig(rig: &Rig, s: &SafetySettings, period_s: f64) -> MotionLimits {
         let min_scale = rig.friction.scale.iter().copied().fold(f64::INFINITY, f64::min).max(0.0);
@@ -126,7 +127,11 @@ impl MotionLimits {
         let latency = s.comm_timeout_s + 2.0 * period_s;
         let window_s = t_move + rig.line.delay_s + latency;
         let larger_area = rig.cylinder.cap_area_m2.max(rig.cylinder.rod_side_area_m2);
-        let valve_tolerance_pa = if s.valve_tolerance_pa.is_nan() { excess_n / larger_area + 0.01 * rig.valve.max_pressure_pa } else { s.valve_tolerance_pa };
+        // an outlet error below (k − 1)·min F_b on the larger area cannot hide a demand; one
+        // analog-input code of the monitor (AI span / 2^bits on the valves' volts → Pa scale) on top
+        let ai_code_pa = (rig.daq.ai_max_v - rig.daq.ai_min_v) / 2f64.powi(rig.daq.ai_bits as i32) / rig.valve.full_scale_v * rig.valve.max_pressure_pa;
+        let margin_n = (s.motion_force_factor - 1.0) * min_scale * static_friction_n;
+        let valve_tolerance_pa = if s.valve_tolerance_pa.is_nan() { margin_n / larger_area + ai_code_pa } else { s.valve_tolerance_pa };
         let valve_window_s = 3.0 / rig.valve.pole_rad_s + latency;
         MotionLimits {
             static_friction_n,
@@ -422,6 +427,8 @@ mod tests {
         // ΔF = (1.5 − 1.4) · 0.6 · 1.6 N = 0.096 N; 20 counts in √(2 · 0.675 kg · 0.254 mm / 0.096 N) = 59.8 ms,
         // + 26.5 ms + 20 ms + 4 ms
         assert!((l.window_s - (0.0598 + 0.0265 + 0.024)).abs() < 2e-4, "{}", l.window_s);
+        // (1.5 − 1) · 0.96 N / 1.981e-4 m² = 2.42 kPa, + 20 V / 2^14 · 60 kPa/V = 73 Pa
+        assert!((l.valve_tolerance_pa - 2496.0).abs() < 2.0, "{}", l.valve_tolerance_pa);
         // heavier slider: slower to cover the travel, longer window
         let heavy = Rig::builtin("desai2011", &[("piston.mass_kg".into(), "2.7".into())]).unwrap().unwrap();
         assert!(MotionLimits::from_rig(&heavy, &s, 0.002).window_s > l.window_s + 0.05);
