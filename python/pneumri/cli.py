@@ -6,7 +6,8 @@ Heavy imports (the Rust core, matplotlib, pandas) happen inside the handlers so
 that `pneumri --help` is instant.
 
 Exit codes: 0 success, 1 a run failed (a supervisor fault, a claim not met where
-the command says so), 2 bad input (`InputError`: the message names the field,
+the command says so), 130 interrupted (Ctrl-C/SIGTERM; for `pneumri run` an
+operator stop), 2 bad input (`InputError`: the message names the field,
 the value and what is allowed).
 """
 
@@ -48,7 +49,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    try:
+        parser = build_parser()
+    except KeyboardInterrupt:
+        print("pneumri: interrupted", file=sys.stderr)
+        return 130
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()

@@ -2,17 +2,22 @@
 //! datagrams on loopback.
 //!
 //! Request, loop → rig, 32 bytes:
-//! `magic u32 = 0x5152_4E50 ("PNRQ") | version u16 = 1 | kind u16 | seq u32 | arg u32 | a f64 | b f64`
+//! `magic u32 = 0x5152_4E50 ("PNRQ") | version u16 = 2 | kind u16 | seq u32 | arg u32 | a f64 | b f64`
 //!
-//! Reply, rig → loop, 72 bytes:
-//! `magic u32 = 0x5052_4E50 ("PNRP") | version u16 = 1 | kind u16 | seq u32 | counter u32 (24-bit raw, wraps) |
-//!  t_s f64 | force_v f64 | x_true_m f64 | v_true_m_s f64 | p1_pa f64 | p2_pa f64 | friction_n f64`
+//! Reply, rig → loop, 88 bytes:
+//! `magic u32 = 0x5052_4E50 ("PNRP") | version u16 = 2 | kind u16 | seq u32 | counter u32 (24-bit raw, wraps) |
+//!  t_s f64 | force_v f64 | x_true_m f64 | v_true_m_s f64 | p1_pa f64 | p2_pa f64 | friction_n f64 |
+//!  valve1_pa f64 | valve2_pa f64`
+//!
+//! Version 2 added the valve outlet pressures (the valves' monitor outputs).
+//! Datagrams of another version or length are ignored, so a loop and a rig of
+//! different versions do not talk (the loop reports the rig as not answering).
 
 pub const REQUEST_MAGIC: u32 = u32::from_le_bytes(*b"PNRQ");
 pub const REPLY_MAGIC: u32 = u32::from_le_bytes(*b"PNRP");
-pub const VERSION: u16 = 1;
+pub const VERSION: u16 = 2;
 pub const REQUEST_LEN: usize = 32;
-pub const REPLY_LEN: usize = 72;
+pub const REPLY_LEN: usize = 88;
 
 /// Request kinds.
 pub mod kind {
@@ -28,6 +33,10 @@ pub mod kind {
     pub const SHUTDOWN: u16 = 5;
     /// is anyone there; acknowledged with the current state
     pub const PING: u16 = 6;
+    /// (reply only) refused: the rig serves another controller (`rig_owner`)
+    pub const BUSY: u16 = 7;
+    /// the owner lets the rig go; no reply
+    pub const RELEASE: u16 = 8;
 }
 
 /// Fault codes for `kind::INJECT`.
@@ -101,6 +110,10 @@ pub struct Reply {
     pub p1_pa: f64,
     pub p2_pa: f64,
     pub friction_n: f64,
+    /// valve 1 outlet pressure (its actual-pressure monitor), gauge [Pa]
+    pub valve1_pa: f64,
+    /// valve 2 outlet pressure, gauge [Pa]
+    pub valve2_pa: f64,
 }
 
 impl Reply {
@@ -110,7 +123,7 @@ impl Reply {
         buf[6..8].copy_from_slice(&self.kind.to_le_bytes());
         buf[8..12].copy_from_slice(&self.seq.to_le_bytes());
         buf[12..16].copy_from_slice(&self.counter.to_le_bytes());
-        for (i, v) in [self.t_s, self.force_v, self.x_true_m, self.v_true_m_s, self.p1_pa, self.p2_pa, self.friction_n].iter().enumerate() {
+        for (i, v) in [self.t_s, self.force_v, self.x_true_m, self.v_true_m_s, self.p1_pa, self.p2_pa, self.friction_n, self.valve1_pa, self.valve2_pa].iter().enumerate() {
             buf[16 + 8 * i..24 + 8 * i].copy_from_slice(&v.to_le_bytes());
         }
     }
@@ -131,6 +144,8 @@ impl Reply {
             p1_pa: f(4),
             p2_pa: f(5),
             friction_n: f(6),
+            valve1_pa: f(7),
+            valve2_pa: f(8),
         })
     }
 }
@@ -159,10 +174,16 @@ mod tests {
         assert_eq!(f64::from_le_bytes(buf[16..24].try_into().unwrap()), 4.5);
         assert_eq!(Request::decode(&buf), Some(r));
         assert_eq!(Request::decode(&buf[..31]), None);
-        let p = Reply { kind: kind::READ, seq: 9, counter: 0xff_fffe, t_s: 1.0, force_v: 0.5, x_true_m: 0.01, ..Reply::default() };
+        let p = Reply { kind: kind::READ, seq: 9, counter: 0xff_fffe, t_s: 1.0, force_v: 0.5, x_true_m: 0.01, valve1_pa: 2.5e5, valve2_pa: 3.0e5, ..Reply::default() };
         let mut out = [0u8; REPLY_LEN];
         p.encode(&mut out);
         assert_eq!(&out[0..4], b"PNRP");
+        // version 2: the valve outlet pressures are the last two f64
+        assert_eq!(u16_at(&out, 4), 2);
+        assert_eq!(f64_at(&out, 72), 2.5e5);
+        assert_eq!(f64_at(&out, 80), 3.0e5);
+        // a version-1 reply (72 bytes) is not understood
+        assert_eq!(Reply::decode(&out[..72]), None);
         assert_eq!(Reply::decode(&out), Some(p));
     }
 }

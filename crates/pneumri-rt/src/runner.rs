@@ -166,6 +166,8 @@ fn profile_json(p: &Profile) -> String {
 
 /// Runs the loop to the end of the profile, a fault or a stop.
 pub fn run(mut opts: RunOptions) -> Result<RunReport, RtError> {
+    // before anything slow: a stop from now on is honoured at the first tick
+    let _signals = crate::stop_early::install();
     let rig = opts.rig.clone();
     let settings = RtSettings::from_rig(&rig)?;
     let backend = opts.backend.unwrap_or(settings.backend);
@@ -217,7 +219,7 @@ pub fn run(mut opts: RunOptions) -> Result<RunReport, RtError> {
         }
         None => None,
     };
-    hw.configure().map_err(RtError::Hardware)?;
+    hw.configure().map_err(crate::rig_owner::classify)?;
 
     let (tx, rx) = rtrb::RingBuffer::<LogItem>::new(settings.log_queue_ticks);
     let logger = log::spawn_logger(log::Sinks { log, live, messages: log::Messages::new(&run_info) }, rx, opts.status);
@@ -238,7 +240,7 @@ pub fn run(mut opts: RunOptions) -> Result<RunReport, RtError> {
             // activate after the (slow) real-time setup, so the plant and the loop start together
             let out = match hw.activate() {
                 Ok(()) => Ok(run_loop(&rig_c, &settings_c, &controller, &profile_c, &mut hw, tx, &stop)),
-                Err(e) => Err(RtError::Hardware(e)),
+                Err(e) => Err(crate::rig_owner::classify(e)),
             };
             clock::unlock_memory(&setup);
             (out, setup, hw)
@@ -302,7 +304,7 @@ fn run_loop(
     let count_m = rig.encoder.count_m;
     let force = settings.force.clone();
     let force_range = (rig.daq.ai_min_v, rig.daq.ai_max_v);
-    let mut sup = Supervisor::new(settings.safety.clone(), count_m);
+    let mut sup = Supervisor::new(settings.safety.clone(), count_m).watching(rig, period_s);
     let mut readings = Readings::default();
     let realise = |p1: f64, p2: f64| {
         let (_, v1, c1) = path.realise(p1);
@@ -355,6 +357,7 @@ fn run_loop(
             consecutive_overruns: consecutive,
             force_range_v: force_range,
             period_s: measured_period,
+            external_force_n: if force.to_controller { force_n } else { f64::NAN },
         };
         let mut new_fault = None;
         if fault.is_none() && (stop.load(Ordering::Relaxed) || StopSignals::requested()) {
@@ -394,6 +397,7 @@ fn run_loop(
             SupervisorState::Vented => vent_cmd,
         };
         let write_status: Status = if state == SupervisorState::Ok { hw.write(t, measured_period, &cmd) } else { hw.write_safe(&cmd) };
+        sup.commanded(t, cmd.valve_pa);
         if let (Status::Error(why), None) = (write_status, fault) {
             // the commands did not reach the valves: a fault like a failed read
             let cause = if why == "comm_lost" { FaultCause::CommLost } else { FaultCause::HardwareError };

@@ -62,6 +62,13 @@ pub struct VirtualRig {
     active: ActiveFaults,
     schedule: Vec<FaultPlan>,
     last_counts: i64,
+    /// the valves' actual-pressure monitors (eq. 1 of what the valves really got)
+    valve_monitors: crate::motion_watch::ValveOutletModel,
+    balanced_pa: [f64; 2],
+    /// one controller at a time
+    owner: crate::rig_owner::Owner,
+    /// stop serving when this process is no longer our parent (None: don't watch)
+    parent_pid: Option<u32>,
 }
 
 impl VirtualRig {
@@ -86,11 +93,20 @@ impl VirtualRig {
             active: ActiveFaults::default(),
             schedule: Vec::new(),
             last_counts,
+            valve_monitors: crate::motion_watch::ValveOutletModel::new(rig, rig.balanced_pressures_pa(), 0.0),
+            balanced_pa: rig.balanced_pressures_pa(),
+            owner: crate::rig_owner::Owner::new(settings.safety.comm_timeout_s),
+            parent_pid: None,
         })
     }
 
     pub fn local_addr(&self) -> SocketAddr {
         self.socket.local_addr().expect("bound socket has an address")
+    }
+
+    /// Serve only while `pid` is this process's parent (a self-started rig dies with its `pneumri run`).
+    pub fn watch_parent(&mut self, pid: u32) {
+        self.parent_pid = Some(pid);
     }
 
     /// Plans a fault (kept across RESETs: it fires at `at_s` of every run).
@@ -105,6 +121,7 @@ impl VirtualRig {
         self.active = ActiveFaults::default();
         self.schedule = self.planned.clone();
         self.last_counts = self.plant.encoder_counts(&self.state);
+        self.valve_monitors.reset(self.balanced_pa, 0.0);
     }
 
     /// Advances the plant to the wall-clock time in whole control periods;
@@ -161,6 +178,8 @@ impl VirtualRig {
             self.active.glitch_counts = 0;
         }
         let (p1, p2) = self.plant.chamber_pressures(&self.state);
+        self.valve_monitors.advance_to(self.state.t_s);
+        let [valve1_pa, valve2_pa] = self.valve_monitors.outlet();
         let force_v = if self.active.nonfinite_force {
             f64::NAN
         } else {
@@ -177,6 +196,8 @@ impl VirtualRig {
             p1_pa: p1,
             p2_pa: p2,
             friction_n: self.state.piston.friction_n,
+            valve1_pa,
+            valve2_pa,
         }
     }
 
@@ -185,12 +206,20 @@ impl VirtualRig {
         let mut buf = [0u8; 256];
         let mut out = [0u8; REPLY_LEN];
         let mut report = ServeReport::default();
-        let _signals = crate::runner::StopSignals::install();
+        let _signals = crate::stop_early::install();
+        if let Some(pid) = self.parent_pid {
+            if !crate::stop_early::die_with_parent(pid) {
+                return Ok(report);
+            }
+        }
         // the plant stands in for physics: pace it like the loop when permitted (quietly otherwise)
         let mut setup = crate::clock::RtSetup::default();
         crate::clock::request_fifo(70, &mut setup);
         loop {
             if stop.load(Ordering::Relaxed) || crate::runner::StopSignals::requested() {
+                break;
+            }
+            if self.parent_pid.is_some_and(|p| !crate::stop_early::parent_alive(p)) {
                 break;
             }
             let (n, peer) = match self.socket.recv_from(&mut buf) {
@@ -201,6 +230,15 @@ impl VirtualRig {
                 Err(e) => return Err(RtError::Io(format!("virtual rig: {e}"))),
             };
             let Some(req) = Request::decode(&buf[..n]) else { continue };
+            match self.owner.admit(peer, req.kind, now_ns()) {
+                crate::rig_owner::Admit::Serve => {}
+                crate::rig_owner::Admit::Drop => continue,
+                crate::rig_owner::Admit::Busy => {
+                    Reply { kind: kind::BUSY, seq: req.seq, ..Reply::default() }.encode(&mut out);
+                    let _ = self.socket.send_to(&out, peer);
+                    continue;
+                }
+            }
             report.requests += 1;
             if req.kind == kind::RESET {
                 self.restart();
@@ -221,6 +259,7 @@ impl VirtualRig {
                         let (p1, p2) = (self.valve.pressure_for(req.a), self.valve.pressure_for(req.b));
                         if p1.is_finite() && p2.is_finite() {
                             self.plant.set_commands(&mut self.state, p1, p2);
+                            self.valve_monitors.set(self.state.t_s, [p1, p2]);
                         }
                     }
                     None
@@ -312,6 +351,30 @@ impl VirtualHardware {
     }
 }
 
+impl VirtualHardware {
+    fn check_not_busy(&self, r: &Reply) -> Result<(), String> {
+        if r.kind == kind::BUSY {
+            return Err(format!(
+                "--address: the virtual rig at {} {} (a rig serves one controller at a time); allowed: a rig no other run uses (wait for that run to end, or start another `pneumri virtual-rig`)",
+                self.address,
+                crate::rig_owner::BUSY_MESSAGE
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl Drop for VirtualHardware {
+    /// Lets the rig go for the next controller.
+    fn drop(&mut self) {
+        if let Some(sock) = self.socket.as_ref() {
+            let mut buf = [0u8; REQUEST_LEN];
+            Request { kind: kind::RELEASE, seq: self.seq.wrapping_add(1), arg: 0, a: 0.0, b: 0.0 }.encode(&mut buf);
+            let _ = sock.send(&buf);
+        }
+    }
+}
+
 impl Hardware for VirtualHardware {
     fn name(&self) -> &'static str {
         "virtual"
@@ -323,11 +386,13 @@ impl Hardware for VirtualHardware {
         let sock = UdpSocket::bind(local).map_err(|e| e.to_string())?;
         sock.connect(target).map_err(|e| e.to_string())?;
         self.socket = Some(sock);
-        self.exchange(kind::PING, self.connect_timeout).map(|_| ())
+        let r = self.exchange(kind::PING, self.connect_timeout)?;
+        self.check_not_busy(&r)
     }
 
     fn activate(&mut self) -> Result<(), String> {
         let r = self.exchange(kind::RESET, self.connect_timeout)?;
+        self.check_not_busy(&r)?;
         self.counts = unwrap_counter(0, r.counter as u64, self.counter_bits);
         self.first = true;
         let sock = self.socket.as_ref().ok_or("not configured")?;
@@ -378,6 +443,7 @@ impl Hardware for VirtualHardware {
                     out.p1_pa = r.p1_pa;
                     out.p2_pa = r.p2_pa;
                     out.friction_n = r.friction_n;
+                    out.valve_pressure_pa = [r.valve1_pa, r.valve2_pa];
                     return Status::Ok;
                 }
                 Err(e) => return io_status(&e),
