@@ -462,7 +462,7 @@ NUMBER_FLAGS = [
     ("line-response --out o", "--diameter-mm", ["nan", "0", "-1", "1e-6", "1e6"]),
     ("line-response --out o", "--mean-pressure-kpa-abs", ["nan", "0", "-101", "1e9"]),
     ("line-response --out o", "--end-volume-cm3", ["nan", "0", "-20", "1e12"]),
-    ("line-response --out o", "--step-kpa", ["nan", "0", "-101.325", "inf", "1e9"]),
+    ("line-response --out o", "--step-kpa", ["nan", "0", "-380", "inf", "1e9"]),
     ("line-response --out o", "--duration-s", ["nan", "0", "-1", "1e6"]),
     ("line-response --out o", "--cells", ["0", "1", "-5", "10001"]),
     ("line-response --out o --model linear", "--duration-s", ["1e7", "inf"]),

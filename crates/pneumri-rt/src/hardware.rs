@@ -137,6 +137,12 @@ impl Commands {
 pub trait Hardware: Send {
     /// Backend name, as in the rig file.
     fn name(&self) -> &'static str;
+    /// Whether the commands drive an actuator that can move the slider. The
+    /// supervisor's motion watch (commanded motion the encoder does not show)
+    /// only makes sense where they do; the mock backend has no actuator.
+    fn actuates(&self) -> bool {
+        true
+    }
     /// Opens and checks the device (unconfigured → inactive).
     fn configure(&mut self) -> Result<(), String>;
     /// Starts exchanging data (inactive → active). Readings start here.
@@ -173,6 +179,10 @@ impl Managed {
 
     pub fn name(&self) -> &'static str {
         self.hw.name()
+    }
+
+    pub fn actuates(&self) -> bool {
+        self.hw.actuates()
     }
 
     fn transition(&mut self, from: Lifecycle, to: Lifecycle, what: &str, f: impl FnOnce(&mut dyn Hardware) -> Result<(), String>) -> Result<(), String> {

@@ -22,6 +22,9 @@ impl Hardware for MockHardware {
     fn name(&self) -> &'static str {
         "mock"
     }
+    fn actuates(&self) -> bool {
+        false // its encoder never moves, whatever the commands
+    }
     fn configure(&mut self) -> Result<(), String> {
         let _ = (self.count_m, self.n_per_v);
         Ok(())

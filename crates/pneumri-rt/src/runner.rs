@@ -304,7 +304,10 @@ fn run_loop(
     let count_m = rig.encoder.count_m;
     let force = settings.force.clone();
     let force_range = (rig.daq.ai_min_v, rig.daq.ai_max_v);
-    let mut sup = Supervisor::new(settings.safety.clone(), count_m).watching(rig, period_s);
+    let mut sup = Supervisor::new(settings.safety.clone(), count_m);
+    if hw.actuates() {
+        sup = sup.watching(rig, period_s);
+    }
     let mut readings = Readings::default();
     let realise = |p1: f64, p2: f64| {
         let (_, v1, c1) = path.realise(p1);
