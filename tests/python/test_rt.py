@@ -113,7 +113,15 @@ def test_killing_the_virtual_rig_is_a_fault_within_three_periods(tmp_path):
         cmd = [sys.executable, "-m", "pneumri", "run", "--backend", "virtual", "--address", address, "--set", FAST[0],
                "--profile", _hold_profile(tmp_path, 20.0), "--log", str(log), "--no-status"]
         runner = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
-        time.sleep(1.5)
+        # kill the rig once the loop is exchanging with it (ticks are being logged), not
+        # after a fixed time: a loaded host can take longer than that to start the run
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline and runner.poll() is None:
+            partial = list(tmp_path.glob(".kill.mcap.*.tmp"))
+            if partial and partial[0].stat().st_size > 20_000:
+                break
+            time.sleep(0.05)
+        time.sleep(0.3)
         proc.send_signal(signal.SIGKILL)
         _, err = runner.communicate(timeout=60)
     finally:
