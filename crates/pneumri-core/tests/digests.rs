@@ -1,0 +1,64 @@
+//! Bit-identity of the simulator across refactors (issue 10): a digest of
+//! every f64 of every Sample of the Fig. 6 run of each built-in controller on
+//! both line models, and of the needle-insertion run with tissue and sensor.
+
+use pneumri_core::needle::NeedleInsertion;
+use pneumri_core::sim::{simulate, ExternalForce, Sample};
+use pneumri_core::{ControllerConfig, Profile, Rig};
+
+/// FNV-1a (64 bit) over the little-endian bytes of every value of every sample.
+fn digest(samples: &[Sample]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for s in samples {
+        for v in s.values() {
+            for b in v.to_bits().to_le_bytes() {
+                h ^= b as u64;
+                h = h.wrapping_mul(0x0000_0100_0000_01b3);
+            }
+        }
+    }
+    h
+}
+
+fn rig(overrides: &[(&str, &str)]) -> Rig {
+    let o: Vec<(String, String)> = overrides.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
+    Rig::builtin("desai2011", &o).unwrap().unwrap()
+}
+
+fn run(rig: &Rig, controller: &str, profile: &Profile, tissue: bool) -> u64 {
+    let cfg = ControllerConfig::builtin(controller).unwrap().unwrap();
+    let mut c = cfg.build(rig);
+    let mut needle = if tissue { Some(NeedleInsertion::from_rig(rig, true).unwrap()) } else { None };
+    let external = needle.as_mut().map(|n| n as &mut dyn ExternalForce);
+    let r = simulate(rig, c.as_mut(), profile, external).unwrap();
+    digest(&r.samples)
+}
+
+// These are the pre-refactor digests (main at 15885a9): issue 10 requires the
+// traces to stay bit-identical through the redesign. A documented bug fix that
+// changes a trace updates its digest here, with the reason in the commit.
+const FOPTD_FIG6: &[(&str, u64)] =
+    &[("smc1", 0x711dceb838777d06), ("smc2", 0x590ffd5f1adc7346), ("smc3", 0xe2898bc81a348725), ("pid", 0x7c88f1c8c14ee552)];
+const DISTRIBUTED_FIG6: &[(&str, u64)] =
+    &[("smc1", 0x53605bd1ec4072d6), ("smc2", 0x1c629962bec25668), ("smc3", 0x5d6cec7bc89cd8d1), ("pid", 0xde32dc55e8dc0350)];
+const INSERTION_SMC1: u64 = 0x9acc8e5baf3e54e4;
+
+#[test]
+fn fig6_traces_are_bit_identical_to_the_pre_refactor_ones_on_the_foptd_line() {
+    let r = rig(&[]);
+    let got: Vec<(&str, u64)> = FOPTD_FIG6.iter().map(|(c, _)| (*c, run(&r, c, &Profile::fig6(), false))).collect();
+    assert_eq!(got, FOPTD_FIG6);
+}
+
+#[test]
+fn fig6_traces_are_bit_identical_to_the_pre_refactor_ones_on_the_distributed_line() {
+    let r = rig(&[("line.model", "\"distributed\"")]);
+    let got: Vec<(&str, u64)> = DISTRIBUTED_FIG6.iter().map(|(c, _)| (*c, run(&r, c, &Profile::fig6(), false))).collect();
+    assert_eq!(got, DISTRIBUTED_FIG6);
+}
+
+#[test]
+fn insertion_trace_with_tissue_is_bit_identical_to_the_pre_refactor_one() {
+    let got = run(&rig(&[]), "smc1", &Profile::insertion(), true);
+    assert_eq!(got, INSERTION_SMC1);
+}
