@@ -19,6 +19,7 @@ pub mod pressure;
 pub mod profile;
 pub mod rig;
 pub mod sim;
+pub mod step;
 // further physics modules (added by their features):
 // -- modules --
 

@@ -1,23 +1,6 @@
-//! The fixed-step closed-loop simulator.
-//!
-//! Stage order of control tick k (t_k = k·T, T the control period, h the
-//! substep, n = T/h substeps per tick):
-//!
-//! ```text
-//! for k in 0..K:                                  K = floor(end_s / T) + 1 ticks
-//!     x_meas  = counts(x(t_k)) · count_m          encoder sample at t_k
-//!     x_d     = profile.setpoint_at(t_k)
-//!     F_meas  = sensor reading of the external force at t_k (NaN when there is none);
-//!               the force itself is the one evaluated at the end of the last substep
-//!     u_k     = controller.update(t_k, x_d, x_meas, F_meas)
-//!     P1c,P2c = DAQ(Pn + u_k), DAQ(Pn − u_k)      valve range, 14-bit output code
-//!     record sample k (everything at t_k, and the command just computed)
-//!     plant.set_commands(P1c, P2c)                held (ZOH) until t_{k+1};
-//!                                                 reaches the lags at t_k + τ (foptd)
-//!     repeat n times: plant.step()                piston force from pressures at the
-//!                                                 substep's start; pressures advance
-//!                                                 exactly; piston integrates
-//! ```
+//! The fixed-step closed-loop simulator: the tick of `step` (sense, control,
+//! actuate, advance; the stage order is written down there) on a simulated
+//! clock, t_k = k·T, K = floor(end_s / T) + 1 ticks.
 //!
 //! Nothing here reads a clock or a random number: the same inputs give the same
 //! trace bit for bit. `simulate_batch` runs independent simulations on all
@@ -31,6 +14,7 @@ use crate::metrics::{run_metrics, RunMetrics};
 use crate::plant::{Plant, PlantState};
 use crate::profile::Profile;
 use crate::rig::Rig;
+use crate::step;
 
 /// One recorded control tick, SI units.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -203,18 +187,13 @@ pub fn simulate_with(
         if record {
             samples.push(sample);
         }
-        for _ in 0..plant.substeps {
-            plant.step(&mut state);
-            if let Some(ext) = external.as_mut() {
-                state.external_force_n = ext.force(state.t_s, state.piston.x_m, state.piston.v_m_s);
-            }
-        }
+        step::advance(&plant, &mut state, external.as_deref_mut());
     }
     let metrics = run_metrics(&t_all, &x_all, &profile.segments());
     Ok(RunResult { samples, metrics, simulated_s: (ticks - 1) as f64 * plant.period_s })
 }
 
-/// One control tick: sample, control, command. Returns the recorded sample.
+/// One control tick: sense, control, actuate. Returns the recorded sample.
 #[inline]
 fn tick(
     plant: &Plant,
@@ -224,42 +203,31 @@ fn tick(
     external: &mut Option<&mut dyn ExternalForce>,
     t: f64,
 ) -> Sample {
-    let counts = plant.encoder_counts(state);
-    let position = counts as f64 * plant.count_m;
+    let sensed = step::sense(plant, state, external.as_deref_mut());
     let setpoint = profile.setpoint_at(t);
-    let (force_measured, force_raw) = match external.as_mut() {
-        Some(ext) => {
-            let measured = ext.measure(t, state.external_force_n);
-            let raw = ext.raw_reading();
-            (measured, if raw.is_nan() { measured } else { raw })
-        }
-        None => (f64::NAN, f64::NAN),
-    };
-    let m = Measurement { t_s: t, setpoint_m: setpoint, position_m: position, external_force_n: force_measured };
+    let m = Measurement { t_s: t, setpoint_m: setpoint, position_m: sensed.position_m, external_force_n: sensed.force_measured_n };
     let u = controller.update(&m);
-    let (_, v1, p1c) = plant.command_path.realise(plant.nominal_pa + u);
-    let (_, v2, p2c) = plant.command_path.realise(plant.nominal_pa - u);
-    let (p1, p2) = plant.chamber_pressures(state);
+    let cmd = step::actuate(&plant.command_path, plant.nominal_pa, u);
     let sample = Sample {
         t_s: t,
         setpoint_m: setpoint,
-        position_m: position,
+        position_m: sensed.position_m,
         position_true_m: state.piston.x_m,
         velocity_m_s: controller.velocity_estimate(),
         velocity_true_m_s: state.piston.v_m_s,
         command_pa: u,
-        valve1_command_pa: p1c,
-        valve2_command_pa: p2c,
-        valve1_volts: v1,
-        valve2_volts: v2,
-        p1_pa: p1,
-        p2_pa: p2,
+        valve1_command_pa: cmd.valve_pa[0],
+        valve2_command_pa: cmd.valve_pa[1],
+        valve1_volts: cmd.valve_volts[0],
+        valve2_volts: cmd.valve_volts[1],
+        p1_pa: sensed.chamber_pa[0],
+        p2_pa: sensed.chamber_pa[1],
         friction_n: state.piston.friction_n,
         force_external_n: state.external_force_n,
-        force_measured_n: force_measured,
-        force_raw_n: force_raw,
+        force_measured_n: sensed.force_measured_n,
+        force_raw_n: sensed.force_raw_n,
     };
-    plant.set_commands(state, p1c, p2c);
+    plant.set_commands(state, cmd.valve_pa[0], cmd.valve_pa[1]);
     sample
 }
 

@@ -29,6 +29,71 @@ pub fn sleep_until_ns(deadline_ns: i64) {
     }
 }
 
+/// The loop's clock, injectable: the monotonic clock on a rig, a simulated
+/// clock in lock-step with a virtual rig (and in tests of the overrun and skip
+/// logic). Times are nanoseconds on the clock's own axis.
+pub trait LoopClock: Send {
+    /// The current time [ns].
+    fn now_ns(&mut self) -> i64;
+    /// Sleeps until the absolute time `deadline_ns` (returns at once if it has passed).
+    fn sleep_until_ns(&mut self, deadline_ns: i64);
+    /// Seconds from `from_ns` to `to_ns` on this clock.
+    fn seconds(&self, from_ns: i64, to_ns: i64) -> f64 {
+        (to_ns - from_ns) as f64 * 1e-9
+    }
+}
+
+/// CLOCK_MONOTONIC with absolute-deadline sleeps: the real-time loop's clock.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct MonotonicClock;
+
+impl LoopClock for MonotonicClock {
+    #[inline]
+    fn now_ns(&mut self) -> i64 {
+        now_ns()
+    }
+    #[inline]
+    fn sleep_until_ns(&mut self, deadline_ns: i64) {
+        sleep_until_ns(deadline_ns)
+    }
+}
+
+/// A clock that only moves when the loop sleeps: every deadline is met at
+/// once and work takes no time. With a lock-step virtual rig the loop then
+/// runs on the simulator's time axis: tick k at exactly k·T (the same f64 as
+/// `simulate` computes), however long the rig takes to answer.
+#[derive(Debug, Clone, Copy)]
+pub struct SimulatedClock {
+    now_ns: i64,
+    period_ns: i64,
+    period_s: f64,
+}
+
+impl SimulatedClock {
+    /// A clock at 0 ns for a loop of period `period_s`.
+    pub fn new(period_s: f64) -> Self {
+        SimulatedClock { now_ns: 0, period_ns: (period_s * 1e9).round() as i64, period_s }
+    }
+}
+
+impl LoopClock for SimulatedClock {
+    fn now_ns(&mut self) -> i64 {
+        self.now_ns
+    }
+    fn sleep_until_ns(&mut self, deadline_ns: i64) {
+        self.now_ns = self.now_ns.max(deadline_ns);
+    }
+    fn seconds(&self, from_ns: i64, to_ns: i64) -> f64 {
+        let span = to_ns - from_ns;
+        if self.period_ns > 0 && span % self.period_ns == 0 {
+            // k whole periods: k·T as `simulate` computes it, bit for bit
+            (span / self.period_ns) as f64 * self.period_s
+        } else {
+            span as f64 * 1e-9
+        }
+    }
+}
+
 /// What the system allowed of the real-time setup.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct RtSetup {

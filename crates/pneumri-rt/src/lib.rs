@@ -19,6 +19,7 @@ pub mod log;
 pub mod mock;
 pub mod protocol;
 pub mod runner;
+pub mod signals;
 pub mod supervisor;
 pub mod virtual_rig;
 

@@ -15,18 +15,24 @@
 //! is more than a whole period late, it skips to the next future deadline and
 //! counts the skipped ticks. No allocation, lock or I/O happens inside the
 //! loop: the logger thread does the writing.
+//!
+//! The clock is injectable (`clock::LoopClock`): the monotonic clock on a rig;
+//! with `lockstep` (a lock-step virtual rig) the simulated clock, on which
+//! tick k is at exactly k·T and the run reproduces `simulate` tick for tick.
+//! The actuate stage is the core's `step::actuate` (docs/architecture.md).
 
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::Duration;
 
 use pneumri_core::controller::{ControllerConfig, Measurement};
 use pneumri_core::daq::CommandPath;
 use pneumri_core::metrics::{run_metrics, RunMetrics};
+use pneumri_core::step;
 use pneumri_core::{Profile, Rig};
 
-use crate::clock::{self, now_ns, sleep_until_ns, RtSetup};
+use crate::clock::{self, LoopClock, MonotonicClock, RtSetup, SimulatedClock};
 use crate::config::{Backend, RtSettings};
 use crate::hardware::{Commands, Hardware, Managed, Readings, Status};
 use crate::log::{self, EndRecord, LogItem, McapLog, TickRecord};
@@ -34,56 +40,7 @@ use pneumri_core::Sample;
 use crate::supervisor::{FaultCause, FaultRecord, Supervisor, SupervisorState, TickInput};
 use crate::RtError;
 
-static SIGNALLED: AtomicBool = AtomicBool::new(false);
-static DEPTH: AtomicUsize = AtomicUsize::new(0);
-static OLD_ACTIONS: Mutex<Option<(libc::sigaction, libc::sigaction)>> = Mutex::new(None);
-
-extern "C" fn on_stop_signal(_sig: libc::c_int) {
-    SIGNALLED.store(true, Ordering::SeqCst);
-}
-
-/// SIGINT/SIGTERM → operator stop, while the guard lives (previous handlers restored on drop).
-pub struct StopSignals;
-
-impl StopSignals {
-    pub fn install() -> StopSignals {
-        if DEPTH.fetch_add(1, Ordering::SeqCst) == 0 {
-            SIGNALLED.store(false, Ordering::SeqCst);
-            // SAFETY: a handler that only stores an atomic is async-signal-safe;
-            // the structs are zero-initialised plain data.
-            unsafe {
-                let mut act: libc::sigaction = std::mem::zeroed();
-                act.sa_sigaction = on_stop_signal as extern "C" fn(libc::c_int) as usize;
-                libc::sigemptyset(&mut act.sa_mask);
-                let mut old_int: libc::sigaction = std::mem::zeroed();
-                let mut old_term: libc::sigaction = std::mem::zeroed();
-                libc::sigaction(libc::SIGINT, &act, &mut old_int);
-                libc::sigaction(libc::SIGTERM, &act, &mut old_term);
-                *OLD_ACTIONS.lock().unwrap() = Some((old_int, old_term));
-            }
-        }
-        StopSignals
-    }
-
-    /// A stop signal arrived since the outermost guard was installed.
-    pub fn requested() -> bool {
-        SIGNALLED.load(Ordering::Relaxed)
-    }
-}
-
-impl Drop for StopSignals {
-    fn drop(&mut self) {
-        if DEPTH.fetch_sub(1, Ordering::SeqCst) == 1 {
-            if let Some((old_int, old_term)) = OLD_ACTIONS.lock().unwrap().take() {
-                // SAFETY: restoring the actions saved by `install`.
-                unsafe {
-                    libc::sigaction(libc::SIGINT, &old_int, std::ptr::null_mut());
-                    libc::sigaction(libc::SIGTERM, &old_term, std::ptr::null_mut());
-                }
-            }
-        }
-    }
-}
+pub use crate::signals::StopSignals;
 
 /// What to run.
 pub struct RunOptions {
@@ -106,6 +63,11 @@ pub struct RunOptions {
     pub stop: Arc<AtomicBool>,
     /// a backend instance to use instead of building one from the rig (tests)
     pub hardware: Option<Box<dyn Hardware>>,
+    /// run on the simulated clock against a lock-step virtual rig
+    /// (`pneumri virtual-rig --lockstep`): one control period per exchange
+    pub lockstep: bool,
+    /// a clock to use instead of the monotonic one (or the simulated one with `lockstep`): tests
+    pub clock: Option<Box<dyn LoopClock>>,
 }
 
 impl RunOptions {
@@ -122,6 +84,8 @@ impl RunOptions {
             status: false,
             stop: Arc::new(AtomicBool::new(false)),
             hardware: None,
+            lockstep: false,
+            clock: None,
         }
     }
 }
@@ -143,13 +107,18 @@ pub struct RunReport {
     pub jitter_s: [f64; 3],
     pub periods_s: Vec<f64>,
     pub duration_s: f64,
+    /// loop time of each tick up to a fault [s]
+    pub t_s: Vec<f64>,
+    /// measured (encoder) position of each tick up to a fault [m]
+    pub position_m: Vec<f64>,
 }
 
-fn build_backend(s: &RtSettings, backend: Backend, address: &str, rig: &Rig) -> Result<Box<dyn Hardware>, RtError> {
+fn build_backend(s: &RtSettings, backend: Backend, address: &str, rig: &Rig, lockstep: bool) -> Result<Box<dyn Hardware>, RtError> {
     Ok(match backend {
         Backend::Mock => Box::new(crate::mock::MockHardware::new(rig.encoder.count_m, s.force.n_per_v, s.force.offset_v)),
         Backend::Virtual => {
-            let wait = Duration::from_secs_f64((0.6 * s.period_s).max(200e-6));
+            // lock-step: the rig answers when its plant has advanced, however long that takes
+            let wait = if lockstep { Duration::from_secs_f64(s.virtual_.connect_timeout_s) } else { Duration::from_secs_f64((0.6 * s.period_s).max(200e-6)) };
             Box::new(crate::virtual_rig::VirtualHardware::new(address, rig.encoder.counter_bits, wait, Duration::from_secs_f64(s.virtual_.connect_timeout_s)))
         }
         Backend::Comedi => Box::new(crate::comedi::ComediHardware::new(s.comedi.clone(), rig)?),
@@ -166,6 +135,12 @@ pub fn run(mut opts: RunOptions) -> Result<RunReport, RtError> {
     let rig = opts.rig.clone();
     let settings = RtSettings::from_rig(&rig)?;
     let backend = opts.backend.unwrap_or(settings.backend);
+    if opts.lockstep && backend != Backend::Virtual && opts.hardware.is_none() {
+        return Err(RtError::Input(format!(
+            "--lockstep: got backend \"{}\"; allowed: only with the virtual backend (a lock-step `pneumri virtual-rig --lockstep`)",
+            backend.name()
+        )));
+    }
     let address = opts.address.clone().unwrap_or_else(|| settings.virtual_.address.clone());
     let mut profile = opts.profile.clone();
     if let Some(d) = opts.duration_s {
@@ -187,7 +162,7 @@ pub fn run(mut opts: RunOptions) -> Result<RunReport, RtError> {
     }
     let hw = match opts.hardware.take() {
         Some(h) => h,
-        None => build_backend(&settings, backend, &address, &rig)?,
+        None => build_backend(&settings, backend, &address, &rig, opts.lockstep)?,
     };
     let mut hw = Managed::new(hw);
     let backend_name = hw.name();
@@ -215,6 +190,11 @@ pub fn run(mut opts: RunOptions) -> Result<RunReport, RtError> {
     let settings_c = settings.clone();
     let rig_c = rig.clone();
     let profile_c = profile.clone();
+    let mut loop_clock: Box<dyn LoopClock> = match opts.clock.take() {
+        Some(c) => c,
+        None if opts.lockstep => Box::new(SimulatedClock::new(settings.period_s)),
+        None => Box::new(MonotonicClock),
+    };
     let loop_thread = std::thread::Builder::new()
         .name("pneumri-rt".into())
         .spawn(move || {
@@ -226,7 +206,7 @@ pub fn run(mut opts: RunOptions) -> Result<RunReport, RtError> {
             clock::request_fifo(settings_c.rt_priority, &mut setup);
             // activate after the (slow) real-time setup, so the plant and the loop start together
             let out = match hw.activate() {
-                Ok(()) => Ok(run_loop(&rig_c, &settings_c, &controller, &profile_c, &mut hw, tx, &stop)),
+                Ok(()) => Ok(run_loop(&rig_c, &settings_c, &controller, &profile_c, &mut hw, tx, &stop, loop_clock.as_mut())),
                 Err(e) => Err(RtError::Hardware(e)),
             };
             clock::unlock_memory(&setup);
@@ -255,6 +235,8 @@ pub fn run(mut opts: RunOptions) -> Result<RunReport, RtError> {
         jitter_s: [q(0.5), q(0.99), q(1.0)],
         periods_s: out.periods,
         duration_s: out.duration_s,
+        t_s: out.t,
+        position_m: out.x,
     })
 }
 
@@ -275,6 +257,7 @@ fn run_loop(
     hw: &mut Managed,
     mut tx: rtrb::Producer<LogItem>,
     stop: &AtomicBool,
+    clock: &mut dyn LoopClock,
 ) -> LoopOut {
     let period_s = settings.period_s;
     let period_ns = (period_s * 1e9).round() as i64;
@@ -294,9 +277,8 @@ fn run_loop(
     let mut sup = Supervisor::new(settings.safety.clone(), count_m);
     let mut readings = Readings::default();
     let realise = |p1: f64, p2: f64| {
-        let (_, v1, c1) = path.realise(p1);
-        let (_, v2, c2) = path.realise(p2);
-        Commands { valve_pa: [c1, c2], valve_volts: [v1, v2] }
+        let a = step::actuate_pressures(&path, p1, p2);
+        Commands { valve_pa: a.valve_pa, valve_volts: a.valve_volts }
     };
     // The safe state holds the operating point with zero net force: the
     // chamber pressures that balance the rod bias (both at Pn would push the
@@ -308,17 +290,17 @@ fn run_loop(
     let mut end = EndRecord { expected_ticks: expected, ..EndRecord::default() };
     let mut consecutive = 0u32;
     let mut fault: Option<FaultRecord> = None;
-    let t0 = now_ns();
+    let t0 = clock.now_ns();
     let mut deadline = t0;
     let mut prev_wake = t0 - period_ns;
     let _ = sup.start(0.0);
     let mut tick: u64 = 0;
     let mut vented = false;
     loop {
-        sleep_until_ns(deadline);
-        let wake = now_ns();
-        let t = (wake - t0) as f64 * 1e-9;
-        let measured_period = (wake - prev_wake) as f64 * 1e-9;
+        clock.sleep_until_ns(deadline);
+        let wake = clock.now_ns();
+        let t = clock.seconds(t0, wake);
+        let measured_period = clock.seconds(prev_wake, wake);
         prev_wake = wake;
         if tick > 0 && periods.len() < periods.capacity() {
             periods.push(measured_period);
@@ -374,7 +356,10 @@ fn run_loop(
         }
         let state = sup.state(t);
         let cmd = match state {
-            SupervisorState::Ok => realise(nominal + u, nominal - u),
+            SupervisorState::Ok => {
+                let a = step::actuate(&path, nominal, u);
+                Commands { valve_pa: a.valve_pa, valve_volts: a.valve_volts }
+            }
             SupervisorState::SafeHold => hold_cmd,
             SupervisorState::Vented => vent_cmd,
         };
@@ -392,7 +377,7 @@ fn run_loop(
         if state == SupervisorState::Vented {
             vented = true;
         }
-        let done = now_ns();
+        let done = clock.now_ns();
         let rec = TickRecord {
             tick,
             sample: Sample {
@@ -415,8 +400,8 @@ fn run_loop(
                 ..Sample::nan()
             },
             period_s: if tick == 0 { f64::NAN } else { measured_period },
-            work_s: (done - wake) as f64 * 1e-9,
-            latency_s: (wake - deadline) as f64 * 1e-9,
+            work_s: clock.seconds(wake, done),
+            latency_s: clock.seconds(deadline, wake),
             encoder_counts: readings.counts,
             force_volts: readings.force_volts,
             overruns: end.overruns,
@@ -440,7 +425,7 @@ fn run_loop(
             break;
         }
         deadline += period_ns;
-        let after = now_ns();
+        let after = clock.now_ns();
         if after > deadline {
             end.overruns += 1;
             consecutive += 1;
@@ -453,7 +438,7 @@ fn run_loop(
             consecutive = 0;
         }
     }
-    let duration_s = (now_ns() - t0) as f64 * 1e-9;
+    let duration_s = { let end_ns = clock.now_ns(); clock.seconds(t0, end_ns) };
     if fault.is_none() {
         let _ = hw.shutdown(&vent_cmd);
     } else {

@@ -1,5 +1,8 @@
-//! The virtual rig: the simulator's `Plant`, paced to the wall clock, behind
-//! the UDP protocol of `protocol` — and the `virtual` backend that talks to it.
+//! The virtual rig: the simulator's `Plant`, paced to the wall clock (or in
+//! lock-step with the loop), behind the UDP protocol of `protocol` — and the
+//! `virtual` backend that talks to it. The plant is sensed and advanced with the
+//! core's tick functions (`pneumri_core::step`), so it is the simulator's plant
+//! step for step, the needle and phantom included (`with_tissue`).
 //!
 //! The rig is event-driven: on every datagram it first advances the plant by
 //! whole control periods up to the wall-clock time since the first READ after
@@ -9,12 +12,21 @@
 //! loop on time sees exactly the simulator's sampling (sample at t_k, command
 //! held from t_k); a late or stalled loop finds the plant advanced by the whole
 //! periods that really passed, under the command it last sent.
+//!
+//! In lock-step (`set_lockstep(true)`, `pneumri virtual-rig --lockstep`) the
+//! wall clock plays no part: each WRITE applies its commands and advances the
+//! plant by exactly one control period, so a loop on the simulated clock
+//! (`pneumri run --lockstep`) sees the encoder counts of `pneumri simulate`,
+//! tick for tick.
 
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use pneumri_core::daq::{unwrap_counter, wrap_counter, ValveMap};
+use pneumri_core::needle::NeedleInsertion;
+use pneumri_core::sim::ExternalForce;
+use pneumri_core::step;
 use pneumri_core::{Plant, PlantState, Rig};
 
 use crate::clock::now_ns;
@@ -62,6 +74,14 @@ pub struct VirtualRig {
     active: ActiveFaults,
     schedule: Vec<FaultPlan>,
     last_counts: i64,
+    /// the needle and phantom as they are at t = 0 (a RESET starts from a copy)
+    needle_initial: Option<NeedleInsertion>,
+    /// the needle and phantom of the current run
+    needle: Option<NeedleInsertion>,
+    /// the force sensor's last reading [N] (replies other than READ repeat it)
+    last_force_n: f64,
+    /// one control period per WRITE instead of the wall clock
+    lockstep: bool,
 }
 
 impl VirtualRig {
@@ -86,7 +106,26 @@ impl VirtualRig {
             active: ActiveFaults::default(),
             schedule: Vec::new(),
             last_counts,
+            needle_initial: None,
+            needle: None,
+            last_force_n: 0.0,
+            lockstep: false,
         })
+    }
+
+    /// Puts the rig's `[tissue]` phantom in front of the needle, with its
+    /// `[force_sensor]` (the raw, uncompensated reading: compensation is the
+    /// controller side's business). Error if the rig has no `[tissue]`.
+    pub fn with_tissue(&mut self, rig: &Rig) -> Result<(), RtError> {
+        let needle = NeedleInsertion::from_rig(rig, false)?;
+        self.needle = Some(needle.clone());
+        self.needle_initial = Some(needle);
+        Ok(())
+    }
+
+    /// Lock-step: each WRITE advances the plant by exactly one control period.
+    pub fn set_lockstep(&mut self, on: bool) {
+        self.lockstep = on;
     }
 
     pub fn local_addr(&self) -> SocketAddr {
@@ -105,6 +144,8 @@ impl VirtualRig {
         self.active = ActiveFaults::default();
         self.schedule = self.planned.clone();
         self.last_counts = self.plant.encoder_counts(&self.state);
+        self.needle = self.needle_initial.clone();
+        self.last_force_n = 0.0;
     }
 
     /// Advances the plant to the wall-clock time in whole control periods;
@@ -120,8 +161,19 @@ impl VirtualRig {
         let periods = (elapsed / self.plant.period_s).round().max(0.0) as u64;
         let target = periods * self.plant.substeps as u64;
         while self.state.substep < target {
-            self.plant.step(&mut self.state);
+            self.advance_one_period();
         }
+        self.apply_due_faults();
+    }
+
+    /// One control period of the plant under the commands it holds (`step::advance`).
+    fn advance_one_period(&mut self) {
+        let (plant, state) = (&self.plant, &mut self.state);
+        step::advance(plant, state, self.needle.as_mut().map(|n| n as &mut dyn ExternalForce));
+    }
+
+    /// Applies the planned faults whose plant time has come.
+    fn apply_due_faults(&mut self) {
         let t = self.state.t_s;
         let mut i = 0;
         while i < self.schedule.len() {
@@ -151,6 +203,15 @@ impl VirtualRig {
     }
 
     fn sample(&mut self, kind: u16, seq: u32) -> Reply {
+        // a READ is the loop's sample of tick k: the sensor takes one reading
+        // (its memory and noise advance), as `step::sense` does in `simulate`
+        if kind == kind::READ && self.needle.is_some() {
+            let (plant, state) = (&self.plant, &self.state);
+            let sensed = step::sense(plant, state, self.needle.as_mut().map(|n| n as &mut dyn ExternalForce));
+            self.last_force_n = sensed.force_measured_n;
+        } else if self.needle.is_none() {
+            self.last_force_n = self.state.external_force_n;
+        }
         let mut counts = self.plant.encoder_counts(&self.state) + self.active.offset_counts;
         if let Some(c) = self.active.frozen {
             counts = c;
@@ -164,7 +225,7 @@ impl VirtualRig {
         let force_v = if self.active.nonfinite_force {
             f64::NAN
         } else {
-            self.force.offset_v + self.state.external_force_n / self.force.n_per_v
+            self.force.offset_v + self.last_force_n / self.force.n_per_v
         };
         Reply {
             kind,
@@ -185,12 +246,12 @@ impl VirtualRig {
         let mut buf = [0u8; 256];
         let mut out = [0u8; REPLY_LEN];
         let mut report = ServeReport::default();
-        let _signals = crate::runner::StopSignals::install();
+        let _signals = crate::signals::StopSignals::install();
         // the plant stands in for physics: pace it like the loop when permitted (quietly otherwise)
         let mut setup = crate::clock::RtSetup::default();
         crate::clock::request_fifo(70, &mut setup);
         loop {
-            if stop.load(Ordering::Relaxed) || crate::runner::StopSignals::requested() {
+            if stop.load(Ordering::Relaxed) || crate::signals::StopSignals::requested() {
                 break;
             }
             let (n, peer) = match self.socket.recv_from(&mut buf) {
@@ -204,7 +265,7 @@ impl VirtualRig {
             report.requests += 1;
             if req.kind == kind::RESET {
                 self.restart();
-            } else {
+            } else if !self.lockstep {
                 self.advance_to_now(req.kind == kind::READ);
             }
             let reply = match req.kind {
@@ -222,6 +283,11 @@ impl VirtualRig {
                         if p1.is_finite() && p2.is_finite() {
                             self.plant.set_commands(&mut self.state, p1, p2);
                         }
+                    }
+                    if self.lockstep {
+                        // the command of tick k is held over [t_k, t_k+1): advance to t_k+1
+                        self.advance_one_period();
+                        self.apply_due_faults();
                     }
                     None
                 }

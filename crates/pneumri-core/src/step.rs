@@ -1,0 +1,99 @@
+//! One control tick, written once: *sense*, *actuate*, *advance*. The
+//! simulator (`sim`), the virtual rig and the real-time loop (`pneumri-rt`) are
+//! built from these three calls, so the step that passed in simulation is the
+//! step that runs against a rig.
+//!
+//! Stage order of control tick k (t_k = k·T, T the control period, h the
+//! substep, n = T/h substeps per tick):
+//!
+//! ```text
+//! sense     x_meas = counts(x(t_k)) · count_m          encoder sample at t_k
+//!           F_meas = sensor reading of the external force at t_k (NaN when
+//!                    there is none); the force itself is the one evaluated
+//!                    at the end of the last substep
+//!           P1, P2 = chamber pressures at t_k           (simulated plants, sensors)
+//! control   x_d = profile.setpoint_at(t_k); u_k = controller.update(t_k, x_d, x_meas, F_meas)
+//! actuate   P1c, P2c = DAQ(Pn + u_k), DAQ(Pn − u_k)     valve range, AO code, volts
+//!           plant.set_commands(P1c, P2c)                held (ZOH) until t_{k+1};
+//!                                                       reaches the lags at t_k + τ (foptd)
+//! advance   n × plant.step(), then the external force   piston force from pressures at
+//!           at the new position and velocity            the substep's start; pressures
+//!                                                       advance exactly; piston integrates
+//! ```
+//!
+//! `simulate` records the sample of tick k between actuate and advance
+//! (everything at t_k, and the command just computed). The real-time loop
+//! senses through a `Hardware` backend and supervises between the stages; the
+//! virtual rig senses and advances its plant with these functions, one control
+//! period at a time. Nothing here reads a clock or allocates.
+
+use crate::daq::CommandPath;
+use crate::plant::{Plant, PlantState};
+use crate::sim::ExternalForce;
+
+/// What a tick senses of the plant at t_k.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sensed {
+    /// encoder counts of the true position
+    pub counts: i64,
+    /// the encoder's position, counts · count_m [m]
+    pub position_m: f64,
+    /// the force sensor's reading as given to the controller (NaN: no sensor) [N]
+    pub force_measured_n: f64,
+    /// the sensor's reading before any compensation (NaN: no sensor) [N]
+    pub force_raw_n: f64,
+    /// chamber pressures (P1, P2), gauge [Pa]
+    pub chamber_pa: [f64; 2],
+}
+
+/// Senses the plant at its current time: encoder, force sensor (one reading:
+/// the sensor model's memory and noise advance), chamber pressures.
+#[inline]
+pub fn sense(plant: &Plant, state: &PlantState, external: Option<&mut (dyn ExternalForce + '_)>) -> Sensed {
+    let counts = plant.encoder_counts(state);
+    let (force_measured_n, force_raw_n) = match external {
+        Some(ext) => {
+            let measured = ext.measure(state.t_s, state.external_force_n);
+            let raw = ext.raw_reading();
+            (measured, if raw.is_nan() { measured } else { raw })
+        }
+        None => (f64::NAN, f64::NAN),
+    };
+    let (p1, p2) = plant.chamber_pressures(state);
+    Sensed { counts, position_m: counts as f64 * plant.count_m, force_measured_n, force_raw_n, chamber_pa: [p1, p2] }
+}
+
+/// The valve commands as the DAQ realises them.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Actuation {
+    /// valve 1, 2 commands as realised by the card, gauge [Pa]
+    pub valve_pa: [f64; 2],
+    /// valve 1, 2 output voltages [V]
+    pub valve_volts: [f64; 2],
+}
+
+/// Desired valve pressures (gauge) → what the card and valves realise.
+#[inline]
+pub fn actuate_pressures(path: &CommandPath, p1_pa: f64, p2_pa: f64) -> Actuation {
+    let (_, v1, c1) = path.realise(p1_pa);
+    let (_, v2, c2) = path.realise(p2_pa);
+    Actuation { valve_pa: [c1, c2], valve_volts: [v1, v2] }
+}
+
+/// Controller output u → P1 = Pn + u, P2 = Pn − u through the command path (eq. 7).
+#[inline]
+pub fn actuate(path: &CommandPath, nominal_pa: f64, u_pa: f64) -> Actuation {
+    actuate_pressures(path, nominal_pa + u_pa, nominal_pa - u_pa)
+}
+
+/// Advances the plant by one control period under the commands it holds; the
+/// external force follows the piston after every substep.
+#[inline]
+pub fn advance(plant: &Plant, state: &mut PlantState, mut external: Option<&mut (dyn ExternalForce + '_)>) {
+    for _ in 0..plant.substeps {
+        plant.step(state);
+        if let Some(ext) = external.as_mut() {
+            state.external_force_n = ext.force(state.t_s, state.piston.x_m, state.piston.v_m_s);
+        }
+    }
+}
