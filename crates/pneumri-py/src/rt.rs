@@ -33,7 +33,7 @@ fn rt_err(e: RtError) -> PyErr {
 /// Runs the real-time loop. Returns a dict (ticks, overruns, fault, ...);
 /// a supervisor fault is reported in it, not raised.
 #[pyfunction]
-#[pyo3(signature = (rig, controller, profile, *, backend=None, address=None, log=None, duration_s=None, status=false, controller_name=None))]
+#[pyo3(signature = (rig, controller, profile, *, backend=None, address=None, log=None, duration_s=None, status=false, controller_name=None, lockstep=false))]
 #[allow(clippy::too_many_arguments)]
 fn rt_run<'py>(
     py: Python<'py>,
@@ -46,6 +46,7 @@ fn rt_run<'py>(
     duration_s: Option<f64>,
     status: bool,
     controller_name: Option<String>,
+    lockstep: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     let mut opts = RunOptions::new(rig.inner.clone(), controller.inner, profile.inner.clone());
     if let Some(b) = backend {
@@ -58,6 +59,7 @@ fn rt_run<'py>(
     opts.log_path = log;
     opts.duration_s = duration_s;
     opts.status = status;
+    opts.lockstep = lockstep;
     opts.stop = Arc::new(AtomicBool::new(false));
     let report = py.detach(|| pneumri_rt::run(opts)).map_err(rt_err)?;
     let d = PyDict::new(py);
@@ -89,11 +91,18 @@ pub struct PyVirtualRig {
 
 #[pymethods]
 impl PyVirtualRig {
+    /// `lockstep`: one control period per WRITE instead of the wall clock;
+    /// `tissue`: the rig's `[tissue]` phantom in front of the needle.
     #[new]
-    fn new(py: Python<'_>, rig: &PyRig, address: &str) -> PyResult<Self> {
+    #[pyo3(signature = (rig, address, lockstep=false, tissue=false))]
+    fn new(py: Python<'_>, rig: &PyRig, address: &str, lockstep: bool, tissue: bool) -> PyResult<Self> {
         let rig = rig.inner.clone();
         let address = address.to_string();
-        let inner = py.detach(|| virtual_rig::VirtualRig::bind(&rig, &address)).map_err(rt_err)?;
+        let mut inner = py.detach(|| virtual_rig::VirtualRig::bind(&rig, &address)).map_err(rt_err)?;
+        inner.set_lockstep(lockstep);
+        if tissue {
+            inner.with_tissue(&rig).map_err(rt_err)?;
+        }
         Ok(PyVirtualRig { inner: Some(inner) })
     }
 

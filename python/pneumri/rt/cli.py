@@ -26,6 +26,8 @@ def register(sub) -> None:
     p.add_argument("--duration-s", type=float, help="cut the profile short after this many seconds")
     p.add_argument("--log", help="MCAP log file to write")
     p.add_argument("--fault", action="append", default=[], metavar="NAME@T_S[:PARAM]", help="(self-started virtual rig) inject a fault at plant time T_S: encoder_glitch, encoder_frozen, drop_replies, valve_stuck, nonfinite_force, encoder_offset")
+    p.add_argument("--lockstep", action="store_true", help="virtual backend: one control period per exchange on a simulated clock (a self-started rig runs in lock-step; with --address the rig must be `pneumri virtual-rig --lockstep`): the encoder counts of `pneumri simulate`, tick for tick")
+    p.add_argument("--tissue", choices=["auto", "on", "off"], default="auto", help="(self-started virtual rig) the rig's [tissue] phantom in front of the needle: auto = on for --profile insertion (default)")
     p.add_argument("--no-status", action="store_true", help="no live status line")
     p.add_argument("--json", action="store_true", help="print the run report as JSON")
     p.set_defaults(func=cmd_run)
@@ -35,6 +37,8 @@ def register(sub) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--address", default="127.0.0.1:47600", help="UDP address to listen on (port 0: pick a free one; default 127.0.0.1:47600)")
     p.add_argument("--fault", action="append", default=[], metavar="NAME@T_S[:PARAM]", help="inject a fault at plant time T_S of every run")
+    p.add_argument("--lockstep", action="store_true", help="advance exactly one control period per WRITE instead of pacing to the wall clock (for `pneumri run --lockstep`)")
+    p.add_argument("--tissue", action="store_true", help="put the rig's [tissue] phantom in front of the needle (the force sensor reads the needle force)")
     p.add_argument("--quiet", action="store_true", help="no 'stopped' line on stderr at the end (`pneumri run` starts its rig so)")
     p.set_defaults(func=cmd_virtual_rig)
 
@@ -73,7 +77,7 @@ def cmd_virtual_rig(args) -> int:
 
     rig = load_rig(args.rig, args.overrides)
     faults = [_parse_fault(f) for f in args.fault]
-    server = _core.VirtualRig(rig._rig, args.address)
+    server = _core.VirtualRig(rig._rig, args.address, args.lockstep, args.tissue)
     for name, t, param in faults:
         server.plan_fault(name, t, param)
     # the first line is machine-read by `pneumri run`
@@ -96,7 +100,7 @@ def _out(text: str) -> None:
         os.close(devnull)
 
 
-def start_virtual_rig(rig, faults: list[str] = (), timeout_s: float = 20.0) -> tuple[subprocess.Popen, str, str]:
+def start_virtual_rig(rig, faults: list[str] = (), timeout_s: float = 20.0, *, lockstep: bool = False, tissue: bool = False) -> tuple[subprocess.Popen, str, str]:
     """Starts `python -m pneumri virtual-rig` on a free loopback port with `rig`.
     Returns (process, address, rig file path to delete)."""
     fd, rig_path = tempfile.mkstemp(prefix="pneumri-rig-", suffix=".toml")
@@ -105,6 +109,7 @@ def start_virtual_rig(rig, faults: list[str] = (), timeout_s: float = 20.0) -> t
     cmd = [sys.executable, "-m", "pneumri", "virtual-rig", "--rig", rig_path, "--address", "127.0.0.1:0", "--quiet"]
     for spec in faults:
         cmd += ["--fault", spec]
+    cmd += ["--lockstep"] * lockstep + ["--tissue"] * tissue
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
     line = proc.stdout.readline() if proc.stdout else ""
     if " listening on " not in line:
@@ -140,12 +145,13 @@ def stop_virtual_rig(proc: subprocess.Popen, address: str, rig_path: str) -> Non
 
 
 def run(rig="desai2011", controller="smc1", profile="fig6", *, backend=None, address=None, log=None,
-        duration_s=None, faults=(), status=False) -> dict:
+        duration_s=None, faults=(), status=False, lockstep=False, tissue=None) -> dict:
     """Runs `controller` on `rig` in real time and returns the run report (a dict).
 
     With `backend="virtual"` and no `address`, a virtual rig process is started
-    for the run and stopped after it. A supervisor fault is reported in the
-    dict (`fault`, `fault_message`), not raised.
+    for the run and stopped after it (in lock-step with `lockstep`, with the
+    rig's phantom when `tissue`, None: for the insertion profile). A
+    supervisor fault is reported in the dict (`fault`, `fault_message`), not raised.
     """
     from pneumri import _core
     from pneumri.controllers import load_controller
@@ -158,13 +164,15 @@ def run(rig="desai2011", controller="smc1", profile="fig6", *, backend=None, add
     chosen = backend or (rig["hardware.backend"] if _has(rig, "hardware.backend") else "mock")
     proc = None
     if chosen == "virtual" and address is None:
-        proc, address, rig_path = start_virtual_rig(rig, list(faults))
+        from pneumri.simulation import tissue_active
+
+        proc, address, rig_path = start_virtual_rig(rig, list(faults), lockstep=lockstep, tissue=tissue_active(prof, tissue))
     elif faults:
         raise InputError("--fault: only with a virtual rig started by this run (no --address); send faults to a running rig with its own --fault")
     try:
         return _core.rt_run(rig._rig, ctrl._cfg, prof._profile, backend=backend, address=address,
                             log=None if log is None else str(log), duration_s=duration_s, status=status,
-                            controller_name=str(controller) if isinstance(controller, str) else ctrl.kind)
+                            controller_name=str(controller) if isinstance(controller, str) else ctrl.kind, lockstep=lockstep)
     finally:
         if proc is not None:
             stop_virtual_rig(proc, address, rig_path)
@@ -187,7 +195,8 @@ def cmd_run(args) -> int:
     try:
         report = run(rig, args.controller if not args.controller_overrides else _ctrl(args), _profile(args),
                      backend=args.backend, address=args.address, log=args.log, duration_s=args.duration_s,
-                     faults=args.fault, status=not args.no_status and not args.json)
+                     faults=args.fault, status=not args.no_status and not args.json, lockstep=args.lockstep,
+                     tissue={"auto": None, "on": True, "off": False}[args.tissue])
     except RuntimeError as exc:
         if isinstance(exc, RigFault):
             raise
