@@ -47,7 +47,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{check_positive, check_range, Error, Result};
-use crate::pressure::{Cascade, CascadeState, LeadLag};
+use crate::pressure::{Cascade, CascadeState, LeadLag, TimedQueue};
 use crate::rig::{deserialize_table, Rig};
 
 /// What a controller gets each tick.
@@ -332,8 +332,14 @@ pub struct ModelObserver {
     pub horizon_s: f64,
     /// time without an encoder change after which the piston is taken as held [s]
     pub rest_detect_s: f64,
-    /// (τ of the sample that computed it, u) of the commands still needed, oldest first
-    commands: std::collections::VecDeque<(f64, f64)>,
+    /// (τ of the sample that computed it, u) of the commands still needed, oldest
+    /// first: the replay of the line's delay, sized for the model's (scaled) delay
+    /// plus the horizon at one command per period (the real-time loop's skip
+    /// logic keeps it there); a full queue is a fault (`queue_full`), never a dropped command
+    commands: TimedQueue,
+    /// the command queue overflowed: the estimate is NaN until `reset`, so the
+    /// controller's output is NaN and the supervisor takes the safe state
+    pub queue_full: bool,
     pressure: CascadeState,
     ticks: u64,
     t_first_s: f64,
@@ -436,7 +442,9 @@ impl ModelObserver {
             gain: observer_gain(m, t, observer_hz),
             horizon_s,
             rest_detect_s: options.rest_detect_s,
-            commands: std::collections::VecDeque::with_capacity(((plant.line_delay_s + horizon_s) / t).ceil() as usize + 4),
+            // one command per period over the model's delay and the horizon, plus margin
+            commands: TimedQueue::new(((plant.line_delay_s * options.delay_factor + horizon_s) / t).ceil() as usize + 4),
+            queue_full: false,
             pressure: Cascade::steady(0.0),
             ticks: 0,
             t_first_s: f64::NAN,
@@ -468,14 +476,14 @@ impl ModelObserver {
         let mut sigma = t_a;
         let mut total = 0.0;
         while sigma < t_b - eps {
-            while next < n && self.commands[next].0 + d <= sigma + eps {
+            while next < n && self.commands.get(next).0 + d <= sigma + eps {
                 next += 1;
             }
-            let u = if next == 0 { 0.0 } else { self.commands[next - 1].1 };
+            let u = if next == 0 { 0.0 } else { self.commands.get(next - 1).1 };
             let j = ((sigma - d + eps) / t).floor();
             let mut end = (d + (j + 1.0) * t).min(t_b);
             if next < n {
-                end = end.min(self.commands[next].0 + d);
+                end = end.min(self.commands.get(next).0 + d);
             }
             let h = end - sigma;
             let y0 = self.cascade.output(u, s);
@@ -556,8 +564,11 @@ impl ModelObserver {
         }
         // the next propagation starts at t_now: drop commands superseded by then
         let eps = 1e-9 * t;
-        while self.commands.len() >= 2 && self.commands[1].0 + self.delay_s <= t_now + eps {
+        while self.commands.len() >= 2 && self.commands.get(1).0 + self.delay_s <= t_now + eps {
             self.commands.pop_front();
+        }
+        if self.queue_full {
+            self.velocity_m_s = f64::NAN;
         }
         self.velocity_m_s
     }
@@ -565,12 +576,15 @@ impl ModelObserver {
     /// Records the command u computed from the last sample [Pa] and the
     /// measured external force (NaN: none) [N].
     pub fn command(&mut self, u_pa: f64, external_force_n: f64) {
-        self.commands.push_back((self.tau_s, u_pa));
+        if self.commands.push(self.tau_s, u_pa).is_err() {
+            self.queue_full = true;
+        }
         self.external_n = if external_force_n.is_finite() { external_force_n } else { 0.0 };
     }
 
     pub fn reset(&mut self) {
         self.commands.clear();
+        self.queue_full = false;
         self.pressure = Cascade::steady(0.0);
         self.ticks = 0;
         self.t_first_s = f64::NAN;
@@ -1089,6 +1103,25 @@ mod tests {
     }
 
     #[test]
+    fn a_full_observer_queue_is_a_fault_not_a_dropped_command() {
+        // Samples 1 µs apart (a loop gone wrong): more commands within the
+        // model's delay than one per period. The estimate becomes NaN (the
+        // output then too: the supervisor's safe state), it never forgets a command.
+        let k = PlantKnowledge::from_rig(&rig(&[]));
+        let mut o = ModelObserver::new(&k, 40.0, 0.0);
+        let capacity = o.commands.capacity();
+        let mut v = 0.0;
+        for i in 0..=capacity + 1 {
+            v = o.update_at(i as f64 * 1e-6, 0.01);
+            assert!(i <= capacity || v.is_nan(), "sample {i}: {v}");
+            o.command(1000.0, f64::NAN);
+        }
+        assert!(o.queue_full && v.is_nan());
+        o.reset();
+        assert!(!o.queue_full && o.update_at(0.0, 0.01).is_finite());
+    }
+
+    #[test]
     fn observer_replays_a_late_command_for_as_long_as_it_was_held() {
         // A 5000 Pa command whose next sample came 12 ms late was held 12 ms:
         // the replayed line (unit DC gain) integrates it to 60 Pa s.
@@ -1207,7 +1240,7 @@ mod tests {
             ahead.command(u, f64::NAN);
             let (_, _, p1) = plant.command_path.realise(plant.nominal_pa + u);
             let (_, _, p2) = plant.command_path.realise(plant.nominal_pa - u);
-            plant.set_commands(&mut s, p1, p2);
+            plant.set_commands(&mut s, p1, p2).unwrap();
             for _ in 0..plant.substeps {
                 plant.step(&mut s);
             }

@@ -19,6 +19,9 @@ pub enum Error {
     },
     /// A file could not be parsed at all (syntax), with the parser's message.
     Parse(String),
+    /// A fault of the model during a run (not the user's input), e.g. a full
+    /// delay queue: the run stops rather than silently losing a command.
+    Fault(String),
 }
 
 impl Error {
@@ -34,7 +37,7 @@ impl fmt::Display for Error {
             Error::Input { field, value, allowed } => {
                 write!(f, "{field}: got {value}; allowed: {allowed}")
             }
-            Error::Parse(msg) => write!(f, "{msg}"),
+            Error::Parse(msg) | Error::Fault(msg) => write!(f, "{msg}"),
         }
     }
 }

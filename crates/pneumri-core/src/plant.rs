@@ -258,17 +258,30 @@ impl Plant {
     }
 
     /// Applies new valve commands (gauge pressures as the valves see them) at
-    /// the current time; they reach the cascades after the line delay.
-    pub fn set_commands(&self, s: &mut PlantState, p1_pa: f64, p2_pa: f64) {
+    /// the current time; they reach the cascades after the line delay. Error
+    /// (a fault, nothing applied to that line) if the line's queue of pending
+    /// changes is full: more distinct command times within one delay than it
+    /// was sized for (one per control period).
+    pub fn set_commands(&self, s: &mut PlantState, p1_pa: f64, p2_pa: f64) -> Result<()> {
         let t_eff = s.t_s + self.delay_s;
-        for (ch, p) in s.channels.iter_mut().zip([p1_pa, p2_pa]) {
+        for (i, (ch, p)) in s.channels.iter_mut().zip([p1_pa, p2_pa]).enumerate() {
             if p != ch.command_pa {
-                ch.command_pa = p;
                 if let ChannelDynamics::Foptd { delay, .. } = &mut ch.dynamics {
-                    delay.push(t_eff, p);
+                    delay.push(t_eff, p).map_err(|full| {
+                        crate::error::Error::Fault(format!(
+                            "line {}: {} pending command changes within the line delay of {} s at t = {} s; \
+                             allowed: at most one per control period (the plant was commanded faster than control.rate_hz)",
+                            i + 1,
+                            full.capacity,
+                            self.delay_s,
+                            s.t_s
+                        ))
+                    })?;
                 }
+                ch.command_pa = p;
             }
         }
+        Ok(())
     }
 
     /// Net force on the piston other than friction, along +x [N].

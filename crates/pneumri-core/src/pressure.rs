@@ -104,14 +104,110 @@ pub fn advance_lead_lag(stage: &LeadLag, u: f64, w: &mut f64, h: f64) {
     *w = u + (*w - u) * (-stage.pole_rad_s * h).exp();
 }
 
-/// A transport delay for a piecewise-constant signal: a fixed-capacity queue of
-/// pending (effective time, value) changes. No allocation after construction.
-#[derive(Debug, Clone)]
-pub struct HeldDelay {
+/// A fixed-capacity FIFO of (time, value) pairs, times in increasing order:
+/// the pending changes of a transport delay (`HeldDelay`, the plant's lines)
+/// and the command history the observer replays through its model of the line
+/// (`controller`). No allocation after construction; a push onto a full queue
+/// is refused (`QueueFull`), never a silently dropped entry.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TimedQueue {
     times: Vec<f64>,
     values: Vec<f64>,
     head: usize,
     len: usize,
+}
+
+/// A push onto a full `TimedQueue`: the capacity was too small for the
+/// signal's rate of change (a fault of the sizing, never silently absorbed).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct QueueFull {
+    /// the queue's capacity
+    pub capacity: usize,
+}
+
+impl TimedQueue {
+    /// An empty queue that holds up to `capacity` (at least 1) entries.
+    pub fn new(capacity: usize) -> Self {
+        let cap = capacity.max(1);
+        TimedQueue { times: vec![0.0; cap], values: vec![0.0; cap], head: 0, len: 0 }
+    }
+
+    /// How many entries the queue holds at most.
+    #[inline]
+    pub fn capacity(&self) -> usize {
+        self.times.len()
+    }
+
+    /// Entries held.
+    #[inline]
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// No entry held.
+    #[inline]
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Appends (t, value); refused when full.
+    #[inline]
+    pub fn push(&mut self, t: f64, value: f64) -> std::result::Result<(), QueueFull> {
+        let cap = self.times.len();
+        if self.len == cap {
+            return Err(QueueFull { capacity: cap });
+        }
+        let i = (self.head + self.len) % cap;
+        self.times[i] = t;
+        self.values[i] = value;
+        self.len += 1;
+        Ok(())
+    }
+
+    /// The i-th oldest entry (0 = the front). Panics past `len`.
+    #[inline]
+    pub fn get(&self, i: usize) -> (f64, f64) {
+        assert!(i < self.len, "TimedQueue index {i} past its length {}", self.len);
+        let j = (self.head + i) % self.times.len();
+        (self.times[j], self.values[j])
+    }
+
+    /// The newest entry, if any.
+    #[inline]
+    pub fn back_mut(&mut self) -> Option<(&mut f64, &mut f64)> {
+        if self.len == 0 {
+            return None;
+        }
+        let j = (self.head + self.len - 1) % self.times.len();
+        let (t, v) = (&mut self.times[j], &mut self.values[j]);
+        Some((t, v))
+    }
+
+    /// Removes and returns the oldest entry.
+    #[inline]
+    pub fn pop_front(&mut self) -> Option<(f64, f64)> {
+        if self.len == 0 {
+            return None;
+        }
+        let e = (self.times[self.head], self.values[self.head]);
+        self.head = (self.head + 1) % self.times.len();
+        self.len -= 1;
+        Some(e)
+    }
+
+    /// Removes every entry (keeps the capacity).
+    #[inline]
+    pub fn clear(&mut self) {
+        self.head = 0;
+        self.len = 0;
+    }
+}
+
+/// A transport delay for a piecewise-constant signal: a fixed-capacity queue of
+/// pending (effective time, value) changes. No allocation after construction.
+#[derive(Debug, Clone)]
+pub struct HeldDelay {
+    pending: TimedQueue,
     /// the value currently at the delay's output
     pub current: f64,
 }
@@ -119,43 +215,40 @@ pub struct HeldDelay {
 impl HeldDelay {
     /// A delay that can hold `capacity` pending changes, outputting `initial`.
     pub fn new(capacity: usize, initial: f64) -> Self {
-        let cap = capacity.max(1);
-        HeldDelay { times: vec![0.0; cap], values: vec![0.0; cap], head: 0, len: 0, current: initial }
+        HeldDelay { pending: TimedQueue::new(capacity), current: initial }
     }
 
     /// Schedules the output to become `value` at time `t_effective` (times must
-    /// be pushed in increasing order). A full queue drops its oldest pending
-    /// change into `current`, which only happens if the capacity was too small.
-    pub fn push(&mut self, t_effective: f64, value: f64) {
-        let cap = self.times.len();
-        if self.len == cap {
-            self.current = self.values[self.head];
-            self.head = (self.head + 1) % cap;
-            self.len -= 1;
+    /// be pushed in increasing order). A change at the same time as the newest
+    /// pending one supersedes it (the earlier value would be in force for no
+    /// time at all). A full queue refuses the change (`QueueFull`).
+    pub fn push(&mut self, t_effective: f64, value: f64) -> std::result::Result<(), QueueFull> {
+        if let Some((t, v)) = self.pending.back_mut() {
+            if *t == t_effective {
+                *v = value;
+                return Ok(());
+            }
         }
-        let i = (self.head + self.len) % cap;
-        self.times[i] = t_effective;
-        self.values[i] = value;
-        self.len += 1;
+        self.pending.push(t_effective, value)
     }
 
     /// The next pending change at or before `t_end`, if any: (time, value).
     #[inline]
     pub fn next_before(&self, t_end: f64) -> Option<(f64, f64)> {
-        if self.len > 0 && self.times[self.head] <= t_end {
-            Some((self.times[self.head], self.values[self.head]))
-        } else {
-            None
+        if !self.pending.is_empty() {
+            let (t, v) = self.pending.get(0);
+            if t <= t_end {
+                return Some((t, v));
+            }
         }
+        None
     }
 
     /// Applies the oldest pending change to `current`.
     #[inline]
     pub fn pop(&mut self) {
-        if self.len > 0 {
-            self.current = self.values[self.head];
-            self.head = (self.head + 1) % self.times.len();
-            self.len -= 1;
+        if let Some((_, v)) = self.pending.pop_front() {
+            self.current = v;
         }
     }
 }
@@ -205,12 +298,34 @@ mod tests {
     #[test]
     fn held_delay_releases_in_order() {
         let mut d = HeldDelay::new(4, 0.0);
-        d.push(1.0, 5.0);
-        d.push(2.0, 7.0);
+        d.push(1.0, 5.0).unwrap();
+        d.push(2.0, 7.0).unwrap();
         assert_eq!(d.next_before(0.5), None);
         assert_eq!(d.next_before(1.5), Some((1.0, 5.0)));
         d.pop();
         assert_eq!(d.current, 5.0);
         assert_eq!(d.next_before(3.0), Some((2.0, 7.0)));
+    }
+
+    #[test]
+    fn a_full_delay_refuses_a_change_instead_of_dropping_one() {
+        let mut d = HeldDelay::new(2, 0.0);
+        d.push(1.0, 5.0).unwrap();
+        d.push(2.0, 7.0).unwrap();
+        assert_eq!(d.push(3.0, 9.0), Err(QueueFull { capacity: 2 }));
+        // nothing was lost: both pending changes still come out in order
+        assert_eq!(d.next_before(10.0), Some((1.0, 5.0)));
+        d.pop();
+        assert_eq!(d.next_before(10.0), Some((2.0, 7.0)));
+        d.pop();
+        assert_eq!((d.current, d.next_before(10.0)), (7.0, None));
+    }
+
+    #[test]
+    fn a_change_at_the_same_time_supersedes_the_pending_one() {
+        let mut d = HeldDelay::new(1, 0.0);
+        d.push(1.0, 5.0).unwrap();
+        d.push(1.0, 6.0).unwrap();
+        assert_eq!(d.next_before(1.0), Some((1.0, 6.0)));
     }
 }

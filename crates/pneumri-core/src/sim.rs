@@ -181,7 +181,7 @@ pub fn simulate_with(
     controller.reset();
     for k in 0..ticks {
         let t = k as f64 * plant.period_s;
-        let sample = tick(&plant, &mut state, controller, profile, &mut external, t);
+        let sample = tick(&plant, &mut state, controller, profile, &mut external, t)?;
         t_all.push(t);
         x_all.push(sample.position_m);
         if record {
@@ -202,11 +202,15 @@ fn tick(
     profile: &Profile,
     external: &mut Option<&mut dyn ExternalForce>,
     t: f64,
-) -> Sample {
+) -> Result<Sample> {
     let sensed = step::sense(plant, state, external.as_deref_mut());
     let setpoint = profile.setpoint_at(t);
     let m = Measurement { t_s: t, setpoint_m: setpoint, position_m: sensed.position_m, external_force_n: sensed.force_measured_n };
     let u = controller.update(&m);
+    if !u.is_finite() {
+        // a controller fault (e.g. its observer's command queue overflowed): stop, as the supervisor would
+        return Err(crate::error::Error::Fault(format!("controller output at t = {t} s is {u}; allowed: a finite pressure deviation in Pa")));
+    }
     let cmd = step::actuate(&plant.command_path, plant.nominal_pa, u);
     let sample = Sample {
         t_s: t,
@@ -227,8 +231,8 @@ fn tick(
         force_measured_n: sensed.force_measured_n,
         force_raw_n: sensed.force_raw_n,
     };
-    plant.set_commands(state, cmd.valve_pa[0], cmd.valve_pa[1]);
-    sample
+    plant.set_commands(state, cmd.valve_pa[0], cmd.valve_pa[1])?;
+    Ok(sample)
 }
 
 /// Simulates each (rig, controller) pair over `profile`, in parallel on all cores.
@@ -293,7 +297,7 @@ pub fn step_response(rig: &Rig, component: Component, duration_s: f64, dt_s: f64
     };
     let n = (duration_s / dt_s).round() as usize + 1;
     let mut held = HeldDelay::new(2, 0.0);
-    held.push(delay, 1.0);
+    held.push(delay, 1.0).expect("an empty queue takes one change");
     let mut s = Cascade::steady(0.0);
     let (mut ts, mut ys) = (Vec::with_capacity(n), Vec::with_capacity(n));
     let mut t_prev = 0.0;

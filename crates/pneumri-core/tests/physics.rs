@@ -56,7 +56,7 @@ fn without_friction_the_piston_is_a_double_integrator_with_the_area_force() {
     let plant = Plant::new(&r).unwrap();
     let mut s = plant.initial_state();
     let u = 1000.0;
-    plant.set_commands(&mut s, plant.nominal_pa + u, plant.nominal_pa - u);
+    plant.set_commands(&mut s, plant.nominal_pa + u, plant.nominal_pa - u).unwrap();
     // let the valve and line settle (time constants 20 and 31 ms: e^(−32 t) < 1e-13 after 1 s)
     // while holding the piston
     for _ in 0..10_000 {
@@ -236,7 +236,7 @@ fn a_command_reaches_the_chamber_after_the_line_delay_and_follows_eqs_1_and_5() 
     // the run starts with the chambers holding the balanced pressures
     let [b1, b2] = plant.balanced_pressures();
     assert_eq!(plant.chamber_pressures(&s), (b1, b2));
-    plant.set_commands(&mut s, pn + 10_000.0, pn - 10_000.0);
+    plant.set_commands(&mut s, pn + 10_000.0, pn - 10_000.0).unwrap();
     // unit-step response of eq. (1) then eq. (5) by partial fractions, delayed by τ
     let h = |x: f64| (0.8 * x + 50.0) * (0.25 * x + 32.0);
     let (a, b, c) = (h(0.0) / 1600.0, h(-50.0) / (-50.0 * -18.0), h(-32.0) / (-32.0 * 18.0));

@@ -5,9 +5,13 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyType;
 
-/// Converts a core error into the Python exception users see.
+/// Converts a core error into the Python exception users see: input errors
+/// become `InputError`, a fault of the model during a run a `RuntimeError`.
 pub fn to_py(err: pneumri_core::Error) -> PyErr {
-    input_error(err.to_string())
+    match err {
+        pneumri_core::Error::Fault(msg) => pyo3::exceptions::PyRuntimeError::new_err(msg),
+        other => input_error(other.to_string()),
+    }
 }
 
 /// A `pneumri.errors.InputError` with this message (a plain `ValueError` if the

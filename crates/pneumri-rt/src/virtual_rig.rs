@@ -281,7 +281,9 @@ impl VirtualRig {
                     if !self.active.valve_stuck {
                         let (p1, p2) = (self.valve.pressure_for(req.a), self.valve.pressure_for(req.b));
                         if p1.is_finite() && p2.is_finite() {
-                            self.plant.set_commands(&mut self.state, p1, p2);
+                            // one command per period fits the line's queue; a client writing
+                            // faster within one plant instant supersedes its own last command
+                            self.plant.set_commands(&mut self.state, p1, p2).map_err(|e| RtError::Hardware(format!("virtual rig: {e}")))?;
                         }
                     }
                     if self.lockstep {
