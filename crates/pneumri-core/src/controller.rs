@@ -648,7 +648,7 @@ impl EstimatorParams {
 
     /// Checks every setting, naming the first bad one.
     pub fn validate(&self) -> Result<()> {
-        check_positive("velocity_filter_hz", self.velocity_filter_hz)?;
+        check_span("velocity_filter_hz", self.velocity_filter_hz, 1e4)?;
         check_observer(self.velocity_observer_hz, self.velocity_horizon_s)?;
         check_observer_model(self.observer_delay_factor, self.observer_mass_factor, self.rest_detect_s)
     }
@@ -745,6 +745,25 @@ fn rest_default() -> f64 {
 /// The observer's bandwidth must stay below a quarter of the 500 Hz-class
 /// sampling rate for the pole placement to make sense; the horizon is bounded
 /// to a second (the commands it replays are kept for the delay plus the horizon).
+/// Upper bound of a pressure command or amplitude [Pa]: 10 MPa (100 bar), far
+/// above any pneumatic valve's range (desai2011: 0.6 MPa); keeps u finite.
+pub const MAX_COMMAND_PA: f64 = 1e7;
+/// Upper bound of a sliding-surface time constant [s].
+pub const MAX_TIME_CONSTANT_S: f64 = 100.0;
+/// Upper bound of a boundary layer [m] (longer than any stroke).
+pub const MAX_BOUNDARY_LAYER_M: f64 = 10.0;
+/// Upper bound of a velocity parameter [m/s].
+pub const MAX_VELOCITY_M_S: f64 = 100.0;
+
+/// A finite number in (0, `max`], naming `field`.
+fn check_span(field: &str, value: f64, max: f64) -> Result<f64> {
+    if value.is_finite() && value > 0.0 && value <= max {
+        Ok(value)
+    } else {
+        Err(Error::input(field, value, format!("a finite number in (0, {max:e}]")))
+    }
+}
+
 fn check_observer(observer_hz: f64, horizon_s: f64) -> Result<()> {
     check_range("velocity_observer_hz", observer_hz, 0.0, 100.0)?;
     check_range("velocity_horizon_s", horizon_s, 0.0, 1.0)?;
@@ -845,15 +864,15 @@ impl ControllerConfig {
     pub fn validate(&self) -> Result<()> {
         match self.law {
             LawParams::Smc1(p) => {
-                check_positive("surface_time_constant_s", p.surface_time_constant_s)?;
-                check_positive("boundary_layer_m", p.boundary_layer_m)?;
-                check_positive("amplitude_pa", p.amplitude_pa)?;
+                check_span("surface_time_constant_s", p.surface_time_constant_s, MAX_TIME_CONSTANT_S)?;
+                check_span("boundary_layer_m", p.boundary_layer_m, MAX_BOUNDARY_LAYER_M)?;
+                check_span("amplitude_pa", p.amplitude_pa, MAX_COMMAND_PA)?;
             }
             LawParams::Smc2(p) => {
-                check_positive("surface_time_constant_s", p.surface_time_constant_s)?;
-                check_positive("boundary_layer_m", p.boundary_layer_m)?;
-                check_positive("amplitude_slow_pa", p.amplitude_slow_pa)?;
-                check_positive("amplitude_fast_pa", p.amplitude_fast_pa)?;
+                check_span("surface_time_constant_s", p.surface_time_constant_s, MAX_TIME_CONSTANT_S)?;
+                check_span("boundary_layer_m", p.boundary_layer_m, MAX_BOUNDARY_LAYER_M)?;
+                check_span("amplitude_slow_pa", p.amplitude_slow_pa, MAX_COMMAND_PA)?;
+                check_span("amplitude_fast_pa", p.amplitude_fast_pa, MAX_COMMAND_PA)?;
                 if p.amplitude_fast_pa >= p.amplitude_slow_pa {
                     return Err(Error::input(
                         "amplitude_fast_pa",
@@ -861,21 +880,21 @@ impl ControllerConfig {
                         format!("less than amplitude_slow_pa = {} (eq. 15: β2 < β1)", p.amplitude_slow_pa),
                     ));
                 }
-                check_positive("switch_velocity_m_s", p.switch_velocity_m_s)?;
+                check_span("switch_velocity_m_s", p.switch_velocity_m_s, MAX_VELOCITY_M_S)?;
             }
             LawParams::Smc3(p) => {
-                check_positive("surface_time_constant_s", p.surface_time_constant_s)?;
-                check_positive("boundary_layer_m", p.boundary_layer_m)?;
-                check_positive("amplitude_pa", p.amplitude_pa)?;
+                check_span("surface_time_constant_s", p.surface_time_constant_s, MAX_TIME_CONSTANT_S)?;
+                check_span("boundary_layer_m", p.boundary_layer_m, MAX_BOUNDARY_LAYER_M)?;
+                check_span("amplitude_pa", p.amplitude_pa, MAX_COMMAND_PA)?;
                 check_range("coulomb_estimate_n", p.coulomb_estimate_n, 0.0, 1e6)?;
-                check_positive("friction_sign_velocity_m_s", p.friction_sign_velocity_m_s)?;
+                check_span("friction_sign_velocity_m_s", p.friction_sign_velocity_m_s, MAX_VELOCITY_M_S)?;
             }
             LawParams::Pid(p) => {
                 check_range("kp_pa_per_m", p.kp_pa_per_m, 0.0, 1e12)?;
                 check_range("ki_pa_per_m_s", p.ki_pa_per_m_s, 0.0, 1e12)?;
                 check_range("kd_pa_s_per_m", p.kd_pa_s_per_m, 0.0, 1e12)?;
-                check_range("integral_limit_pa", p.integral_limit_pa, 0.0, 1e9)?;
-                check_positive("output_limit_pa", p.output_limit_pa)?;
+                check_range("integral_limit_pa", p.integral_limit_pa, 0.0, MAX_COMMAND_PA)?;
+                check_span("output_limit_pa", p.output_limit_pa, MAX_COMMAND_PA)?;
             }
         }
         self.estimator.validate()

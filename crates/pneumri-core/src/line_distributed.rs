@@ -60,6 +60,16 @@
 
 use crate::error::{check_positive, check_range, Error, Result};
 
+
+/// The most finite volumes per line (the rig file and the line-response path
+/// alike): a 9 m line at 10 000 cells has 0.9 mm cells, far below any
+/// wavelength the valve can excite.
+pub const MAX_CELLS: usize = 10_000;
+
+/// The most cell updates one step response computes (about a minute on one
+/// core): time stays finite for any duration, time step and cell count.
+pub const MAX_CELL_STEPS: f64 = 1e9;
+
 /// Reynolds number where the laminar–turbulent blend starts.
 const RE_LAMINAR: f64 = 2000.0;
 /// Reynolds number where the blend ends (fully turbulent, Blasius).
@@ -112,9 +122,11 @@ impl LineParams {
     pub fn validate(&self) -> Result<()> {
         check_positive("line.length_m", self.length_m)?;
         check_positive("line.inner_diameter_m", self.inner_diameter_m)?;
-        if self.cells == 0 || self.cells > 1_000_000 {
-            return Err(Error::input("line.cells", self.cells, "an integer in [1, 1000000]"));
+        if self.cells == 0 || self.cells > MAX_CELLS {
+            return Err(Error::input("line.cells", self.cells, format!("an integer in [1, {MAX_CELLS}]")));
         }
+        check_range("line.length_m", self.length_m, 1e-3, 1e3)?;
+        check_range("line.inner_diameter_m", self.inner_diameter_m, 1e-4, 0.1)?;
         check_positive("line.gas_constant_j_kg_k", self.gas_constant_j_kg_k)?;
         check_positive("line.temperature_k", self.temperature_k)?;
         check_positive("line.viscosity_pa_s", self.viscosity_pa_s)?;
@@ -806,7 +818,23 @@ pub fn step_response(
     if !(step_pa.is_finite() && step_pa != 0.0) {
         return Err(Error::input("--step-kpa", step_pa / 1e3, "a finite, non-zero pressure step"));
     }
+    if !(mean_pressure_abs_pa + step_pa > 0.0) {
+        return Err(Error::input(
+            "--step-kpa",
+            step_pa / 1e3,
+            format!("a step that leaves a positive absolute pressure (above -{} kPa)", mean_pressure_abs_pa / 1e3),
+        ));
+    }
     check_time_step(p, dt_s, mean_pressure_abs_pa + step_pa.abs())?;
+    crate::sim::check_sample_count("--duration-s", duration_s, dt_s)?;
+    let cell_steps = duration_s / dt_s * p.cells as f64;
+    if !(cell_steps <= MAX_CELL_STEPS) {
+        return Err(Error::input(
+            "--duration-s",
+            duration_s,
+            format!("at most {MAX_CELL_STEPS:e} cell updates (cells x duration / dt = {cell_steps:.3e}): a shorter duration or fewer cells"),
+        ));
+    }
     let mut line = DistributedLine::new(p, mean_pressure_abs_pa, end_volume_m3)?;
     let every = ((sample_dt_s / dt_s).round() as usize).max(1);
     let n = (duration_s / dt_s).round() as usize;

@@ -27,6 +27,11 @@ pub struct Profile {
 /// Names of the built-in profiles.
 pub const BUILTIN_PROFILES: &[&str] = &["fig6", "insertion"];
 
+/// The longest profile a run accepts [s] (28 h): a run keeps one sample per
+/// control tick (5·10⁷ ticks at 500 Hz, about 7 GB of trace), so memory and
+/// time stay finite.
+pub const MAX_PROFILE_S: f64 = 1e5;
+
 impl Profile {
     /// The paper's Fig. 6 protocol: 0 → 25.4 → 50.8 → 76.2 → 101.6 → 50.8 mm, a
     /// 1 mm step at 50.8 mm, then back to 0.
@@ -79,6 +84,14 @@ impl Profile {
         }
     }
 
+    /// Checks a profile's end time against `MAX_PROFILE_S`, naming `field`.
+    pub fn check_duration(field: &str, end_s: f64) -> Result<()> {
+        if end_s > MAX_PROFILE_S {
+            return Err(Error::input(field, end_s, format!("at most {MAX_PROFILE_S:e} s (a run keeps one sample per tick in memory; docs/rig.md, Limits)")));
+        }
+        Ok(())
+    }
+
     /// One step from `from_m` to `to_m` at `t_step_s`, ending at `end_s`.
     pub fn single_step(from_m: f64, to_m: f64, t_step_s: f64, end_s: f64) -> Profile {
         Profile { name: "step".into(), initial_m: from_m, steps: vec![(t_step_s, to_m)], end_s }
@@ -87,8 +100,8 @@ impl Profile {
     /// Parses `t_s,setpoint_mm` rows; the run ends `hold_s` after the last row.
     /// A row at t = 0 sets the initial setpoint.
     pub fn from_csv_str(name: &str, text: &str, hold_s: f64) -> Result<Profile> {
-        if !(hold_s.is_finite() && hold_s > 0.0) {
-            return Err(Error::input("--hold-s", hold_s, "a finite number of seconds > 0"));
+        if !(hold_s.is_finite() && hold_s > 0.0 && hold_s <= MAX_PROFILE_S) {
+            return Err(Error::input("--hold-s", hold_s, format!("a finite number of seconds in (0, {MAX_PROFILE_S:e}]")));
         }
         let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'));
         let (_, header) = lines.next().ok_or_else(|| Error::input("profile", "an empty file", "a CSV with header t_s,setpoint_mm"))?;
@@ -141,6 +154,9 @@ impl Profile {
     }
 
     fn from_steps(name: &str, mut steps: Vec<(f64, f64)>, end_s: f64) -> Result<Profile> {
+        if steps.is_empty() {
+            return Err(Error::input("profile.step", "[] (no steps)", "at least one step with t_s and setpoint_mm ([[step]] in TOML, a row in CSV)"));
+        }
         for (i, &(t, x)) in steps.iter().enumerate() {
             if !(t.is_finite() && t >= 0.0) {
                 return Err(Error::input(format!("profile step {} t_s", i + 1), t, "a finite time >= 0"));
@@ -160,6 +176,7 @@ impl Profile {
         if !(end_s.is_finite() && end_s > last_t) {
             return Err(Error::input("profile end_s", end_s, format!("a time after the last step ({last_t} s)")));
         }
+        Profile::check_duration("profile end_s", end_s)?;
         // A step at t = 0 is the initial setpoint.
         let initial_m = if steps[0].0 == 0.0 { steps.remove(0).1 } else { 0.0 };
         Ok(Profile { name: name.to_string(), initial_m, steps, end_s })

@@ -16,7 +16,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{check_positive, check_range, Error, Result};
+use crate::error::{check_range, Error, Result};
 
 /// The built-in rig of the paper (Yang, Tan, McMillan, Gullapalli, Desai).
 pub const DESAI2011_TOML: &str = include_str!("../../../rigs/desai2011.toml");
@@ -268,10 +268,12 @@ impl Rig {
 
     /// Checks every value; the first violation is returned, naming its key.
     pub fn validate(&self) -> Result<()> {
-        check_positive("piston.mass_kg", self.piston.mass_kg)?;
+        // Upper bounds (docs/rig.md, Limits): generous for any pneumatic robot,
+        // tight enough that every derived quantity stays finite.
+        check_span("piston.mass_kg", self.piston.mass_kg, 1e3)?;
         let c = &self.cylinder;
-        check_positive("cylinder.cap_area_m2", c.cap_area_m2)?;
-        check_positive("cylinder.rod_side_area_m2", c.rod_side_area_m2)?;
+        check_span("cylinder.cap_area_m2", c.cap_area_m2, 1.0)?;
+        check_span("cylinder.rod_side_area_m2", c.rod_side_area_m2, 1.0)?;
         if c.rod_side_area_m2 >= c.cap_area_m2 {
             return Err(Error::input(
                 "cylinder.rod_side_area_m2",
@@ -279,13 +281,13 @@ impl Rig {
                 format!("less than cylinder.cap_area_m2 = {} (the rod takes the difference)", c.cap_area_m2),
             ));
         }
-        check_positive("cylinder.stroke_m", c.stroke_m)?;
+        check_span("cylinder.stroke_m", c.stroke_m, 10.0)?;
         check_range("cylinder.cap_dead_volume_m3", c.cap_dead_volume_m3, 0.0, 1.0)?;
         check_range("cylinder.rod_dead_volume_m3", c.rod_dead_volume_m3, 0.0, 1.0)?;
         check_range("piston.initial_position_m", self.piston.initial_position_m, 0.0, c.stroke_m)?;
 
-        check_positive("supply.atmospheric_pa", self.supply.atmospheric_pa)?;
-        check_positive("supply.nominal_pa", self.supply.nominal_pa)?;
+        check_span("supply.atmospheric_pa", self.supply.atmospheric_pa, 2e5)?;
+        check_span("supply.nominal_pa", self.supply.nominal_pa, 1e7)?;
         let pn = self.nominal_gauge_pa();
         if !(pn > 0.0) {
             return Err(Error::input(
@@ -295,10 +297,10 @@ impl Rig {
             ));
         }
         let v = &self.valve;
-        check_positive("valve.pole_rad_s", v.pole_rad_s)?;
+        check_span("valve.pole_rad_s", v.pole_rad_s, 1e6)?;
         check_range("valve.hf_gain", v.hf_gain, 0.0, 1.0)?;
-        check_positive("valve.full_scale_v", v.full_scale_v)?;
-        check_positive("valve.max_pressure_pa", v.max_pressure_pa)?;
+        check_span("valve.full_scale_v", v.full_scale_v, 1e3)?;
+        check_span("valve.max_pressure_pa", v.max_pressure_pa, 1e7)?;
         if pn >= v.max_pressure_pa {
             return Err(Error::input(
                 "supply.nominal_pa",
@@ -307,13 +309,13 @@ impl Rig {
             ));
         }
         let l = &self.line;
-        check_positive("line.length_m", l.length_m)?;
-        check_positive("line.inner_diameter_m", l.inner_diameter_m)?;
+        check_range("line.length_m", l.length_m, 1e-3, 1e3)?;
+        check_range("line.inner_diameter_m", l.inner_diameter_m, 1e-4, 0.1)?;
         check_range("line.delay_s", l.delay_s, 0.0, 10.0)?;
-        check_positive("line.pole_rad_s", l.pole_rad_s)?;
+        check_span("line.pole_rad_s", l.pole_rad_s, 1e6)?;
         check_range("line.hf_gain", l.hf_gain, 0.0, 1.0)?;
-        if l.cells < 2 || l.cells > 10_000 {
-            return Err(Error::input("line.cells", l.cells, "an integer from 2 to 10000"));
+        if l.cells < 2 || l.cells > crate::line_distributed::MAX_CELLS {
+            return Err(Error::input("line.cells", l.cells, format!("an integer from 2 to {}", crate::line_distributed::MAX_CELLS)));
         }
         check_range("line.polytropic_index", l.polytropic_index, 1.0, self.air.gamma.max(1.0))?;
 
@@ -321,8 +323,8 @@ impl Rig {
         check_range("friction.coulomb_n", f.coulomb_n, 0.0, 1e6)?;
         check_range("friction.viscous_n_s_per_m", f.viscous_n_s_per_m, 0.0, 1e9)?;
         check_range("friction.stribeck_n", f.stribeck_n, 0.0, 1e6)?;
-        check_positive("friction.stribeck_velocity_m_s", f.stribeck_velocity_m_s)?;
-        check_positive("friction.stick_velocity_m_s", f.stick_velocity_m_s)?;
+        check_span("friction.stribeck_velocity_m_s", f.stribeck_velocity_m_s, 100.0)?;
+        check_span("friction.stick_velocity_m_s", f.stick_velocity_m_s, 1.0)?;
         if f.position_m.is_empty() || f.position_m.len() != f.scale.len() {
             return Err(Error::input(
                 "friction.scale",
@@ -346,7 +348,7 @@ impl Rig {
             check_range(&format!("friction.scale[{i}]"), s, 0.0, 1e3)?;
         }
 
-        check_positive("encoder.count_m", self.encoder.count_m)?;
+        check_range("encoder.count_m", self.encoder.count_m, 1e-9, 0.01)?;
         if !(8..=64).contains(&self.encoder.counter_bits) {
             return Err(Error::input("encoder.counter_bits", self.encoder.counter_bits, "an integer from 8 to 64"));
         }
@@ -387,10 +389,10 @@ impl Rig {
             ));
         }
         let a = &self.air;
-        check_positive("air.gas_constant_j_kg_k", a.gas_constant_j_kg_k)?;
+        check_span("air.gas_constant_j_kg_k", a.gas_constant_j_kg_k, 1e5)?;
         check_range("air.gamma", a.gamma, 1.0, 2.0)?;
-        check_positive("air.viscosity_pa_s", a.viscosity_pa_s)?;
-        check_positive("air.temperature_k", a.temperature_k)?;
+        check_span("air.viscosity_pa_s", a.viscosity_pa_s, 1.0)?;
+        check_span("air.temperature_k", a.temperature_k, 2000.0)?;
         check_range("air.prandtl_number", a.prandtl_number, 0.1, 10.0)?;
         if self.line.model == LineModel::Distributed {
             let params = self.distributed_line_params();
@@ -463,6 +465,16 @@ impl Rig {
     /// Friction scale factor at position `x` (piecewise linear, held beyond the ends).
     pub fn friction_scale(&self, x: f64) -> f64 {
         interp_clamped(&self.friction.position_m, &self.friction.scale, x)
+    }
+}
+
+/// A finite number in (0, `max`], naming `field` (an upper bound keeps memory,
+/// time and every derived quantity finite; docs/rig.md, Limits).
+pub fn check_span(field: &str, value: f64, max: f64) -> Result<f64> {
+    if value.is_finite() && value > 0.0 && value <= max {
+        Ok(value)
+    } else {
+        Err(Error::input(field, value, format!("a finite number in (0, {max:e}]")))
     }
 }
 

@@ -136,6 +136,7 @@ impl PyProfile {
         if !(end_s > p.steps.last().map(|s| s.0).unwrap_or(0.0)) {
             return Err(input_error(format!("profile end_s: got {end_s}; allowed: a time after the last step")));
         }
+        Profile::check_duration("profile end_s", end_s).py()?;
         p.end_s = end_s;
         Ok(PyProfile { inner: p })
     }
