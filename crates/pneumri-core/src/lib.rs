@@ -10,6 +10,7 @@ pub mod controller;
 pub mod daq;
 pub mod error;
 pub mod friction;
+pub mod hardware;
 pub mod hysteresis;
 pub mod line_distributed;
 pub mod metrics;

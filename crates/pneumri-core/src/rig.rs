@@ -58,7 +58,9 @@ pub struct Rig {
     /// the needle force sensor (frame hysteresis, noise); none: an ideal sensor
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub force_sensor: Option<crate::needle::ForceSensorParams>,
-    /// backend settings for the real-time runner; opaque to the core
+    /// backend settings for the real-time runner, as written in the file; the
+    /// core validates them at load (`hardware::HardwareSettings`, typed) and
+    /// never acts on them
     #[serde(default)]
     pub hardware: toml::Table,
 }
@@ -405,7 +407,14 @@ impl Rig {
         if let Some(f) = &self.force_sensor {
             f.validate()?;
         }
+        // `[hardware]` too, so that `simulate` rejects what `run` rejects
+        self.hardware_settings()?;
         Ok(())
+    }
+
+    /// The typed, validated `[hardware]` section (defaults for what is not given).
+    pub fn hardware_settings(&self) -> Result<crate::hardware::HardwareSettings> {
+        crate::hardware::HardwareSettings::from_table(&self.hardware, self.cylinder.stroke_m)
     }
 
     /// Nominal chamber pressure, gauge [Pa].

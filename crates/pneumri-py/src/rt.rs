@@ -50,7 +50,7 @@ fn rt_run<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let mut opts = RunOptions::new(rig.inner.clone(), controller.inner, profile.inner.clone());
     if let Some(b) = backend {
-        opts.backend = Some(Backend::parse(b).map_err(rt_err)?);
+        opts.backend = Some(Backend::parse(b).map_err(|e| rt_err(e.into()))?);
     }
     if let Some(n) = controller_name {
         opts.controller_name = n;

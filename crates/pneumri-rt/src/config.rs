@@ -1,200 +1,15 @@
-//! The rig file's `[hardware]` table, which the core keeps opaque: backend
+//! What the runner takes from a rig: the core's typed `[hardware]` settings
+//! (`pneumri_core::hardware`, validated when the rig is loaded: backend
 //! choice, backend settings, the force sensor and the supervisor's
-//! `[hardware.safety]`. Every key has a documented default (docs/rt.md);
-//! unknown keys are rejected.
+//! `[hardware.safety]`; every key has a documented default, docs/rt.md;
+//! unknown keys are rejected) and the control period.
 
 use pneumri_core::Rig;
-use serde::Deserialize;
-
 use crate::RtError;
 
-/// Which hardware backend a run uses.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Backend {
-    Mock,
-    Virtual,
-    Comedi,
-}
-
-impl Backend {
-    pub fn parse(s: &str) -> Result<Backend, RtError> {
-        match s {
-            "mock" => Ok(Backend::Mock),
-            "virtual" => Ok(Backend::Virtual),
-            "comedi" => Ok(Backend::Comedi),
-            other => Err(RtError::Input(format!(
-                "hardware.backend: got \"{other}\"; allowed: \"mock\", \"virtual\", \"comedi\""
-            ))),
-        }
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Backend::Mock => "mock",
-            Backend::Virtual => "virtual",
-            Backend::Comedi => "comedi",
-        }
-    }
-}
-
-/// `[hardware.safety]`: the supervisor's limits.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct SafetySettings {
-    /// lowest allowed measured position [m] (default 0: the retracted stop, where the rig homes)
-    pub soft_min_m: f64,
-    /// highest allowed measured position [m] (default: stroke − 2 mm); NaN = stroke − 2 mm
-    pub soft_max_m: f64,
-    /// largest allowed |measured velocity| [m/s]: encoder travel over at least
-    /// `velocity_window_s` of measured time (not the controller's estimate,
-    /// which assumes the nominal period and spikes after a late tick)
-    pub velocity_limit_m_s: f64,
-    /// the time span the measured velocity is taken over [s]
-    pub velocity_window_s: f64,
-    /// largest plausible change of the encoder position in one tick [m]
-    pub encoder_jump_m: f64,
-    /// the encoder counts as frozen when it does not change for this long ... [s]
-    pub frozen_time_s: f64,
-    /// ... while the position error exceeds this [m] ...
-    pub frozen_error_m: f64,
-    /// ... and |u| exceeds this [Pa]
-    pub frozen_command_pa: f64,
-    /// this many consecutive overruns are a fault [-]
-    pub max_consecutive_overruns: u32,
-    /// no fresh reading for this long is a fault [s]
-    pub comm_timeout_s: f64,
-    /// in the safe state the chambers hold the force-neutral operating point (the pressures balancing the rod bias) this long before venting [s]
-    pub safe_hold_s: f64,
-}
-
-impl Default for SafetySettings {
-    fn default() -> Self {
-        SafetySettings {
-            soft_min_m: 0.0,
-            soft_max_m: f64::NAN,
-            velocity_limit_m_s: 1.5,
-            velocity_window_s: 0.01,
-            encoder_jump_m: 0.005,
-            frozen_time_s: 0.5,
-            frozen_error_m: 0.002,
-            frozen_command_pa: 20e3,
-            max_consecutive_overruns: 50,
-            comm_timeout_s: 0.02,
-            safe_hold_s: 1.0,
-        }
-    }
-}
-
-/// `[hardware.force]`: the force sensor on an analog input.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ForceSettings {
-    /// sensitivity [N/V] (chosen placeholder: the paper does not give the sensor)
-    pub n_per_v: f64,
-    /// output at zero force [V]
-    pub offset_v: f64,
-    /// give the measured force to the controller (feed-forward); off: NaN, as a simulation without load
-    pub to_controller: bool,
-}
-
-impl Default for ForceSettings {
-    fn default() -> Self {
-        ForceSettings { n_per_v: 1.0, offset_v: 0.0, to_controller: false }
-    }
-}
-
-/// `[hardware.virtual]`: where the virtual rig listens.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct VirtualSettings {
-    /// loopback UDP address of the virtual rig, "host:port"
-    pub address: String,
-    /// how long `configure` waits for the rig to answer [s]
-    pub connect_timeout_s: f64,
-}
-
-impl Default for VirtualSettings {
-    fn default() -> Self {
-        VirtualSettings { address: "127.0.0.1:47600".into(), connect_timeout_s: 5.0 }
-    }
-}
-
-/// `[hardware.comedi]`: the DAQ card through comedilib.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ComediSettings {
-    /// comedilib shared library, a name for the dynamic loader or a path
-    pub library: String,
-    /// device file
-    pub device: String,
-    /// counter subdevice holding the encoder (s626: 5)
-    pub counter_subdevice: u32,
-    pub counter_channel: u32,
-    /// analog-output subdevice of the valves (s626: 1)
-    pub ao_subdevice: u32,
-    /// channels of valve 1 and valve 2
-    pub valve_channels: [u32; 2],
-    pub ao_range: u32,
-    /// analog-input subdevice of the force sensor (s626: 0)
-    pub ai_subdevice: u32,
-    pub force_channel: u32,
-    pub ai_range: u32,
-    /// analog reference (0 = AREF_GROUND)
-    pub aref: u32,
-}
-
-impl Default for ComediSettings {
-    fn default() -> Self {
-        ComediSettings {
-            library: "libcomedi.so.0".into(),
-            device: "/dev/comedi0".into(),
-            counter_subdevice: 5,
-            counter_channel: 0,
-            ao_subdevice: 1,
-            valve_channels: [0, 1],
-            ao_range: 0,
-            ai_subdevice: 0,
-            force_channel: 0,
-            ai_range: 0,
-            aref: 0,
-        }
-    }
-}
-
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct HardwareTable {
-    #[serde(default = "default_backend")]
-    backend: Backend,
-    #[serde(default = "default_priority")]
-    rt_priority: i32,
-    #[serde(default = "default_true")]
-    lock_memory: bool,
-    #[serde(default = "default_queue")]
-    log_queue_ticks: usize,
-    #[serde(default)]
-    safety: SafetySettings,
-    #[serde(default)]
-    force: ForceSettings,
-    #[serde(default, rename = "virtual")]
-    virtual_: VirtualSettings,
-    #[serde(default)]
-    comedi: ComediSettings,
-}
-
-fn default_backend() -> Backend {
-    Backend::Mock
-}
-fn default_priority() -> i32 {
-    80
-}
-fn default_true() -> bool {
-    true
-}
-fn default_queue() -> usize {
-    16384
-}
+// The typed `[hardware]` settings live in the core, which validates them when
+// the rig is loaded; the runner reads them from there.
+pub use pneumri_core::hardware::{Backend, ComediSettings, ForceSettings, HardwareSettings, SafetySettings, VirtualSettings};
 
 /// Everything the runner takes from a rig.
 #[derive(Debug, Clone, PartialEq)]
@@ -216,13 +31,8 @@ pub struct RtSettings {
 
 impl RtSettings {
     pub fn from_rig(rig: &Rig) -> Result<RtSettings, RtError> {
-        let table: HardwareTable = toml::Value::Table(rig.hardware.clone())
-            .try_into()
-            .map_err(|e: toml::de::Error| RtError::Input(format!("hardware: {}", e.message())))?;
-        let mut safety = table.safety;
-        if safety.soft_max_m.is_nan() {
-            safety.soft_max_m = rig.cylinder.stroke_m - 0.002;
-        }
+        let table = rig.hardware_settings()?;
+        let safety = table.safety;
         let s = RtSettings {
             backend: table.backend,
             rt_priority: table.rt_priority,
@@ -238,46 +48,11 @@ impl RtSettings {
         Ok(s)
     }
 
+    /// What the loop itself needs beyond the core's checks of `[hardware]`.
     fn validate(&self, rig: &Rig) -> Result<(), RtError> {
-        let bad = |field: &str, v: String, allowed: &str| {
-            Err(RtError::Input(format!("hardware.{field}: got {v}; allowed: {allowed}")))
-        };
-        let s = &self.safety;
-        if !(0..=99).contains(&self.rt_priority) {
-            return bad("rt_priority", self.rt_priority.to_string(), "0 (don't ask) to 99");
-        }
-        if !(s.soft_min_m.is_finite() && s.soft_max_m.is_finite() && s.soft_min_m < s.soft_max_m && s.soft_max_m <= rig.cylinder.stroke_m) {
-            return bad(
-                "safety.soft_max_m",
-                format!("{} (soft_min_m {})", s.soft_max_m, s.soft_min_m),
-                &format!("soft_min_m < soft_max_m <= stroke {} m", rig.cylinder.stroke_m),
-            );
-        }
-        for (name, v) in [
-            ("safety.velocity_limit_m_s", s.velocity_limit_m_s),
-            ("safety.velocity_window_s", s.velocity_window_s),
-            ("safety.encoder_jump_m", s.encoder_jump_m),
-            ("safety.frozen_time_s", s.frozen_time_s),
-            ("safety.frozen_error_m", s.frozen_error_m),
-            ("safety.frozen_command_pa", s.frozen_command_pa),
-            ("safety.comm_timeout_s", s.comm_timeout_s),
-            ("force.n_per_v", self.force.n_per_v),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return bad(name, v.to_string(), "a finite number > 0");
-            }
-        }
-        if !(s.safe_hold_s.is_finite() && s.safe_hold_s >= 0.0) {
-            return bad("safety.safe_hold_s", s.safe_hold_s.to_string(), "a finite number >= 0");
-        }
-        if s.max_consecutive_overruns == 0 {
-            return bad("safety.max_consecutive_overruns", "0".into(), "an integer >= 1");
-        }
-        if self.log_queue_ticks < 64 {
-            return bad("log_queue_ticks", self.log_queue_ticks.to_string(), "an integer >= 64");
-        }
+        let _ = self;
         if rig.control.rate_hz > 20_000.0 {
-            return bad("control.rate_hz", rig.control.rate_hz.to_string(), "at most 20000 Hz for the real-time loop");
+            return Err(RtError::Input(format!("control.rate_hz: got {}; allowed: at most 20000 Hz for the real-time loop", rig.control.rate_hz)));
         }
         Ok(())
     }
