@@ -48,7 +48,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{check_positive, check_range, Error, Result};
 use crate::pressure::{Cascade, CascadeState, LeadLag, TimedQueue};
-use crate::rig::{deserialize_table, Rig};
+use crate::parse::deserialize_table;
+use crate::rig::Rig;
 
 /// What a controller gets each tick.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]

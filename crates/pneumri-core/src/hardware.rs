@@ -9,7 +9,7 @@
 use serde::Deserialize;
 
 use crate::error::{Error, Result};
-use crate::rig::deserialize_table;
+use crate::parse::deserialize_table;
 
 /// Which hardware backend a run uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]

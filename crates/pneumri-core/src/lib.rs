@@ -9,12 +9,14 @@
 pub mod controller;
 pub mod daq;
 pub mod error;
+pub mod external;
 pub mod friction;
 pub mod hardware;
 pub mod hysteresis;
 pub mod line_distributed;
 pub mod metrics;
 pub mod needle;
+pub mod parse;
 pub mod plant;
 pub mod pressure;
 pub mod profile;

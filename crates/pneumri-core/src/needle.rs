@@ -1,5 +1,5 @@
 //! Needle–tissue interaction and the needle force sensor, as an external force
-//! on the piston (`sim::ExternalForce`).
+//! on the piston (`external::ExternalForce`).
 //!
 //! **Tissue** (after Okamura, Simone & O'Leary, "Force modeling for needle
 //! insertion into soft tissue", IEEE TBME 51(10), 2004): the force on the
@@ -48,8 +48,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{check_positive, check_range, Error, Result};
 use crate::hysteresis::PlayHysteresis;
-use crate::rig::Rig;
-use crate::sim::ExternalForce;
+use crate::external::ExternalForce;
 
 /// `[tissue]` of a rig file: a phantom (gelatin by default) in front of the needle.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -91,11 +90,26 @@ pub struct ForceSensorParams {
     pub seed: u64,
 }
 
+/// What the tissue model needs to know of the piston it acts on (the rig
+/// builds it: `Rig::piston_context`), so that this module never sees the rig.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PistonContext {
+    /// `cylinder.stroke_m` [m]
+    pub stroke_m: f64,
+    /// `piston.initial_position_m` [m]
+    pub initial_position_m: f64,
+    /// `piston.mass_kg` [kg]
+    pub mass_kg: f64,
+    /// the plant's substep, 1 / `simulation.substep_hz` [s]
+    pub substep_s: f64,
+}
+
 impl TissueParams {
-    /// Checks every value against `rig` (stroke, mass, substep); names the key.
-    pub fn validate(&self, rig: &Rig) -> Result<()> {
-        let stroke = rig.cylinder.stroke_m;
-        let x0 = rig.piston.initial_position_m;
+    /// Checks every value against the piston it acts on (stroke, start,
+    /// mass, substep); names the key.
+    pub fn validate(&self, piston: &PistonContext) -> Result<()> {
+        let stroke = piston.stroke_m;
+        let x0 = piston.initial_position_m;
         check_positive("tissue.surface_distance_m", self.surface_distance_m)?;
         if x0 + self.surface_distance_m >= stroke {
             return Err(Error::input(
@@ -126,8 +140,8 @@ impl TissueParams {
         // The force is applied explicitly (from the previous substep's state):
         // keep its stiffness (surface, grip, tip) and its damping well inside
         // the stability limit of the substep h.
-        let h = 1.0 / rig.simulation.substep_hz;
-        let m = rig.piston.mass_kg;
+        let h = piston.substep_s;
+        let m = piston.mass_kg;
         let length = self.thickness_m.min(stroke);
         let k_surface = self.stiffness_n_per_m + 2.0 * self.stiffness_quadratic_n_per_m2 * self.puncture_depth_m();
         let k_grip = self.friction_n_per_m * length / self.friction_presliding_m;
@@ -404,19 +418,18 @@ pub struct NeedleInsertion {
 }
 
 impl NeedleInsertion {
-    /// From the rig's `[tissue]` and `[force_sensor]` sections (an ideal sensor
-    /// when there is no `[force_sensor]`). Error if the rig has no `[tissue]`.
-    pub fn from_rig(rig: &Rig, compensate_hysteresis: bool) -> Result<Self> {
-        let params = rig.tissue.clone().ok_or_else(|| {
-            Error::input("tissue", "no [tissue] section in the rig", "a rig with a [tissue] section (e.g. desai2011) to simulate needle insertion")
-        })?;
-        params.validate(rig)?;
-        let sensor = match &rig.force_sensor {
+    /// The phantom `tissue` in front of a needle on `piston` (validated
+    /// against it), measured by `sensor` (an ideal sensor when `None`);
+    /// `compensate_hysteresis`: the sensor reports the reading compensated
+    /// with the exact inverse of its frame hysteresis.
+    pub fn new(tissue: TissueParams, sensor: Option<&ForceSensorParams>, piston: &PistonContext, compensate_hysteresis: bool) -> Result<Self> {
+        tissue.validate(piston)?;
+        let sensor = match sensor {
             Some(s) => ForceSensor::new(s, compensate_hysteresis)?,
             None => ForceSensor::ideal(),
         };
-        let surface = rig.piston.initial_position_m + params.surface_distance_m;
-        Ok(NeedleInsertion { tissue: Tissue::new(params, surface), sensor })
+        let surface = piston.initial_position_m + tissue.surface_distance_m;
+        Ok(NeedleInsertion { tissue: Tissue::new(tissue, surface), sensor })
     }
 }
 
@@ -441,6 +454,7 @@ mod tests {
     use super::*;
     use crate::controller::ControllerConfig;
     use crate::profile::Profile;
+    use crate::rig::Rig;
     use crate::sim::simulate;
 
     fn rig(overrides: &[(&str, &str)]) -> Rig {
@@ -642,7 +656,7 @@ mod tests {
         let mut cfg = ControllerConfig::builtin("smc1").unwrap().unwrap();
         cfg.estimator.force_feedforward = ff;
         let mut c = cfg.build(&r);
-        let mut ext = NeedleInsertion::from_rig(&r, true).unwrap();
+        let mut ext = r.needle_insertion(true).unwrap();
         let run = simulate(&r, c.as_mut(), &Profile::insertion(), Some(&mut ext)).unwrap();
         let inside: Vec<_> = run.samples.iter().filter(|s| s.force_external_n != 0.0).collect();
         let rms = |f: &dyn Fn(&&crate::sim::Sample) -> f64| (inside.iter().map(|s| f(s).powi(2)).sum::<f64>() / inside.len() as f64).sqrt();

@@ -9,7 +9,7 @@
 use serde::Deserialize;
 
 use crate::error::{Error, Result};
-use crate::rig::deserialize_table;
+use crate::parse::deserialize_table;
 
 /// A piecewise-constant setpoint.
 #[derive(Debug, Clone, PartialEq)]

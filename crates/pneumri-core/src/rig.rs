@@ -17,6 +17,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{check_range, Error, Result};
+pub use crate::parse::{apply_override, deserialize_table};
 
 /// The built-in rig of the paper (Yang, Tan, McMillan, Gullapalli, Desai).
 pub const DESAI2011_TOML: &str = include_str!("../../../rigs/desai2011.toml");
@@ -402,7 +403,7 @@ impl Rig {
             crate::line_distributed::check_time_step(&params, 1.0 / sub, self.valve.max_pressure_pa + self.supply.atmospheric_pa)?;
         }
         if let Some(t) = &self.tissue {
-            t.validate(self)?;
+            t.validate(&self.piston_context())?;
         }
         if let Some(f) = &self.force_sensor {
             f.validate()?;
@@ -410,6 +411,26 @@ impl Rig {
         // `[hardware]` too, so that `simulate` rejects what `run` rejects
         self.hardware_settings()?;
         Ok(())
+    }
+
+    /// What a force model acting on the piston needs to know of it.
+    pub fn piston_context(&self) -> crate::needle::PistonContext {
+        crate::needle::PistonContext {
+            stroke_m: self.cylinder.stroke_m,
+            initial_position_m: self.piston.initial_position_m,
+            mass_kg: self.piston.mass_kg,
+            substep_s: 1.0 / self.simulation.substep_hz,
+        }
+    }
+
+    /// The needle meeting this rig's `[tissue]` phantom, measured by its
+    /// `[force_sensor]` (an ideal sensor when there is none). Error if the rig
+    /// has no `[tissue]`.
+    pub fn needle_insertion(&self, compensate_hysteresis: bool) -> Result<crate::needle::NeedleInsertion> {
+        let params = self.tissue.clone().ok_or_else(|| {
+            Error::input("tissue", "no [tissue] section in the rig", "a rig with a [tissue] section (e.g. desai2011) to simulate needle insertion")
+        })?;
+        crate::needle::NeedleInsertion::new(params, self.force_sensor.as_ref(), &self.piston_context(), compensate_hysteresis)
     }
 
     /// The typed, validated `[hardware]` section (defaults for what is not given).
@@ -503,49 +524,6 @@ pub fn interp_clamped(xs: &[f64], ys: &[f64], x: f64) -> f64 {
     }
     let (x0, x1, y0, y1) = (xs[i - 1], xs[i], ys[i - 1], ys[i]);
     y0 + (y1 - y0) * (x - x0) / (x1 - x0)
-}
-
-/// Sets `key` (dotted) in `table` to `value` parsed as TOML (or a string).
-pub fn apply_override(table: &mut toml::Table, key: &str, value: &str) -> Result<()> {
-    let parts: Vec<&str> = key.split('.').collect();
-    if key.is_empty() || parts.iter().any(|p| p.is_empty()) {
-        return Err(Error::input("--set", format!("{key}={value}"), "section.key=value, e.g. piston.mass_kg=0.8"));
-    }
-    let parsed: toml::Value = match format!("v = {value}").parse::<toml::Table>() {
-        Ok(mut t) => t.remove("v").expect("just parsed"),
-        Err(_) => toml::Value::String(value.to_string()),
-    };
-    let mut node = table;
-    for (i, part) in parts[..parts.len() - 1].iter().enumerate() {
-        let entry = node.entry(part.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
-        node = match entry {
-            toml::Value::Table(t) => t,
-            _ => {
-                return Err(Error::input(
-                    "--set",
-                    key,
-                    format!("a key inside a table; `{}` is a value, not a table", parts[..=i].join(".")),
-                ))
-            }
-        };
-    }
-    node.insert(parts[parts.len() - 1].to_string(), parsed);
-    Ok(())
-}
-
-/// Deserializes a TOML table into `T`, reporting the dotted path of any error.
-pub fn deserialize_table<T: serde::de::DeserializeOwned>(table: toml::Table, what: &str) -> Result<T> {
-    let value = toml::Value::Table(table);
-    serde_path_to_error::deserialize(value).map_err(|e| {
-        let path = e.path().to_string();
-        let inner = e.into_inner().to_string();
-        let inner = inner.trim();
-        if path == "." || path.is_empty() {
-            Error::Parse(format!("{what}: {inner}"))
-        } else {
-            Error::Parse(format!("{what}: {path}: {inner}"))
-        }
-    })
 }
 
 #[cfg(test)]

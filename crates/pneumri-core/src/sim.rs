@@ -126,21 +126,7 @@ impl Sample {
     }
 }
 
-/// An external force acting on the piston, with the sensor that measures it.
-pub trait ExternalForce: Send {
-    /// Force along +x at the true position and velocity, at time t [N].
-    fn force(&mut self, t_s: f64, x_m: f64, v_m_s: f64) -> f64;
-    /// The measured force given to the controller (sensor model) [N]; NaN for none.
-    fn measure(&mut self, t_s: f64, true_force_n: f64) -> f64 {
-        let _ = t_s;
-        true_force_n
-    }
-    /// The sensor's reading before any compensation, at the last `measure` [N];
-    /// by default the value `measure` returned.
-    fn raw_reading(&self) -> f64 {
-        f64::NAN
-    }
-}
+pub use crate::external::ExternalForce;
 
 /// The result of one simulation.
 #[derive(Debug, Clone)]

@@ -29,7 +29,7 @@
 
 use crate::daq::CommandPath;
 use crate::plant::{Plant, PlantState};
-use crate::sim::ExternalForce;
+use crate::external::ExternalForce;
 
 /// What a tick senses of the plant at t_k.
 #[derive(Debug, Clone, Copy, PartialEq)]

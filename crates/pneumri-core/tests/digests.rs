@@ -2,7 +2,6 @@
 //! every f64 of every Sample of the Fig. 6 run of each built-in controller on
 //! both line models, and of the needle-insertion run with tissue and sensor.
 
-use pneumri_core::needle::NeedleInsertion;
 use pneumri_core::sim::{simulate, ExternalForce, Sample};
 use pneumri_core::{ControllerConfig, Profile, Rig};
 
@@ -28,7 +27,7 @@ fn rig(overrides: &[(&str, &str)]) -> Rig {
 fn run(rig: &Rig, controller: &str, profile: &Profile, tissue: bool) -> u64 {
     let cfg = ControllerConfig::builtin(controller).unwrap().unwrap();
     let mut c = cfg.build(rig);
-    let mut needle = if tissue { Some(NeedleInsertion::from_rig(rig, true).unwrap()) } else { None };
+    let mut needle = if tissue { Some(rig.needle_insertion(true).unwrap()) } else { None };
     let external = needle.as_mut().map(|n| n as &mut dyn ExternalForce);
     let r = simulate(rig, c.as_mut(), profile, external).unwrap();
     digest(&r.samples)

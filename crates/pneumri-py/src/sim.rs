@@ -6,7 +6,6 @@ use pyo3::types::{PyDict, PyList};
 
 use pneumri_core::controller::{Controller, ControllerConfig, Measurement};
 use pneumri_core::metrics::RunMetrics;
-use pneumri_core::needle::NeedleInsertion;
 use pneumri_core::sim::{self, Component, RunResult, SIGNALS};
 use pneumri_core::{Profile, Rig};
 
@@ -299,7 +298,7 @@ fn simulate<'py>(
     tissue: bool,
     compensate_hysteresis: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let mut needle = if tissue { Some(NeedleInsertion::from_rig(&rig.inner, compensate_hysteresis).py()?) } else { None };
+    let mut needle = if tissue { Some(rig.inner.needle_insertion(compensate_hysteresis).py()?) } else { None };
     let result = if let Ok(cfg) = controller.extract::<PyRef<PyControllerConfig>>() {
         let cfg = cfg.inner;
         let (rig, profile) = (&rig.inner, &profile.inner);

@@ -117,7 +117,7 @@ impl VirtualRig {
     /// `[force_sensor]` (the raw, uncompensated reading: compensation is the
     /// controller side's business). Error if the rig has no `[tissue]`.
     pub fn with_tissue(&mut self, rig: &Rig) -> Result<(), RtError> {
-        let needle = NeedleInsertion::from_rig(rig, false)?;
+        let needle = rig.needle_insertion(false)?;
         self.needle = Some(needle.clone());
         self.needle_initial = Some(needle);
         Ok(())

@@ -6,7 +6,6 @@
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 
-use pneumri_core::needle::NeedleInsertion;
 use pneumri_core::sim::{simulate, ExternalForce};
 use pneumri_core::{ControllerConfig, Profile, Rig};
 use pneumri_rt::config::Backend;
@@ -32,7 +31,7 @@ fn compare(rig: &Rig, controller: &str, profile: &Profile, tissue: bool) -> (Vec
     let cfg = ControllerConfig::builtin(controller).unwrap().unwrap();
     let mut c = cfg.build(rig);
     // the virtual rig's sensor reports the raw reading: simulate the same sensor
-    let mut needle = if tissue { Some(NeedleInsertion::from_rig(rig, false).unwrap()) } else { None };
+    let mut needle = if tissue { Some(rig.needle_insertion(false).unwrap()) } else { None };
     let sim = simulate(rig, c.as_mut(), profile, needle.as_mut().map(|n| n as &mut dyn ExternalForce)).unwrap();
 
     let mut server = VirtualRig::bind(rig, "127.0.0.1:0").unwrap();
