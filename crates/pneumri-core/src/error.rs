@@ -64,3 +64,20 @@ pub fn check_positive(field: &str, value: f64) -> Result<f64> {
         Err(Error::input(field, value, "a finite number > 0"))
     }
 }
+
+/// The most samples a step response computes (80 MB per signal): memory and
+/// time stay finite for any duration and time step.
+pub const MAX_RESPONSE_SAMPLES: f64 = 1e7;
+
+/// Checks that `duration_s / dt_s` samples stay within `MAX_RESPONSE_SAMPLES`.
+pub fn check_sample_count(field: &str, duration_s: f64, dt_s: f64) -> Result<()> {
+    let n = duration_s / dt_s;
+    if !(n <= MAX_RESPONSE_SAMPLES) {
+        return Err(Error::input(
+            field,
+            format!("{duration_s} s at dt_s = {dt_s} s ({n:.3e} samples)"),
+            format!("at most {MAX_RESPONSE_SAMPLES:e} samples: duration_s / dt_s <= {MAX_RESPONSE_SAMPLES:e}"),
+        ));
+    }
+    Ok(())
+}

@@ -826,7 +826,7 @@ pub fn step_response(
         ));
     }
     check_time_step(p, dt_s, mean_pressure_abs_pa + step_pa.abs())?;
-    crate::sim::check_sample_count("--duration-s", duration_s, dt_s)?;
+    crate::error::check_sample_count("--duration-s", duration_s, dt_s)?;
     let cell_steps = duration_s / dt_s * p.cells as f64;
     if !(cell_steps <= MAX_CELL_STEPS) {
         return Err(Error::input(

@@ -6,6 +6,35 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 
+/// The source without its `#[cfg(test)]` items (brace-matched, wherever they are).
+fn without_test_modules(text: &str) -> String {
+    let mut out = String::new();
+    let mut rest = text;
+    while let Some(i) = rest.find("#[cfg(test)]") {
+        out.push_str(&rest[..i]);
+        let after = &rest[i..];
+        let Some(open) = after.find('{') else { return out };
+        let mut depth = 0usize;
+        let mut end = after.len();
+        for (j, c) in after[open..].char_indices() {
+            match c {
+                '{' => depth += 1,
+                '}' => {
+                    depth -= 1;
+                    if depth == 0 {
+                        end = open + j + 1;
+                        break;
+                    }
+                }
+                _ => {}
+            }
+        }
+        rest = &after[end..];
+    }
+    out.push_str(rest);
+    out
+}
+
 /// module → the crate modules it refers to.
 fn graph(src: &Path) -> BTreeMap<String, BTreeSet<String>> {
     let mut modules = BTreeMap::new();
@@ -15,7 +44,7 @@ fn graph(src: &Path) -> BTreeMap<String, BTreeSet<String>> {
         if path.extension().is_some_and(|e| e == "rs") && name != "lib" {
             let text = std::fs::read_to_string(&path).unwrap();
             // unit tests may use anything: they are not part of the layering
-            let code = text.split("#[cfg(test)]").next().unwrap().to_string();
+            let code = without_test_modules(&text);
             modules.insert(name, code);
         }
     }
@@ -85,6 +114,13 @@ fn find_cycle(g: &BTreeMap<String, BTreeSet<String>>) -> Option<Vec<String>> {
 
 fn crate_src(name: &str) -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(name).join("src")
+}
+
+#[test]
+fn test_modules_are_cut_out_wherever_they_are() {
+    let src = "use crate::a;\n#[cfg(test)]\nmod tests { use crate::b; fn f() { {} } }\npub fn g() { crate::c::h() }\n";
+    let code = without_test_modules(src);
+    assert!(code.contains("crate::a") && !code.contains("crate::b") && code.contains("crate::c"), "{code}");
 }
 
 #[test]
