@@ -13,6 +13,7 @@ pub mod external;
 pub mod friction;
 pub mod hardware;
 pub mod hysteresis;
+pub mod line;
 pub mod line_distributed;
 pub mod metrics;
 pub mod needle;

@@ -798,20 +798,16 @@ mod tests {
     }
 }
 
-/// Step response of a line closed by a fixed end volume: the inlet steps from
-/// `mean_pressure_abs_pa` by `step_pa` at t = 0 (through the valve lag first,
-/// when `valve` is given). Returns (t, end-pressure change / step) sampled
-/// every `sample_dt_s`, integrated at `dt_s`.
-pub fn step_response(
+/// The checks of a distributed line step response (`line::distributed_step_response`):
+/// pressures, volume, step, time step stability and the limits on work.
+pub fn check_step_response(
     p: &LineParams,
     mean_pressure_abs_pa: f64,
     end_volume_m3: f64,
     step_pa: f64,
-    valve: Option<crate::pressure::LeadLag>,
     duration_s: f64,
     dt_s: f64,
-    sample_dt_s: f64,
-) -> Result<(Vec<f64>, Vec<f64>)> {
+) -> Result<()> {
     check_positive("--mean-pressure-kpa-abs", mean_pressure_abs_pa)?;
     check_positive("--end-volume-cm3", end_volume_m3)?;
     check_positive("--duration-s", duration_s)?;
@@ -835,25 +831,5 @@ pub fn step_response(
             format!("at most {MAX_CELL_STEPS:e} cell updates (cells x duration / dt = {cell_steps:.3e}): a shorter duration or fewer cells"),
         ));
     }
-    let mut line = DistributedLine::new(p, mean_pressure_abs_pa, end_volume_m3)?;
-    let every = ((sample_dt_s / dt_s).round() as usize).max(1);
-    let n = (duration_s / dt_s).round() as usize;
-    let (mut ts, mut ys) = (vec![0.0], vec![0.0]);
-    let target = mean_pressure_abs_pa + step_pa;
-    let mut w = mean_pressure_abs_pa;
-    for k in 1..=n {
-        let inlet = match valve {
-            Some(v) => v.output(target, w),
-            None => target,
-        };
-        line.step(dt_s, inlet, end_volume_m3, 0.0);
-        if let Some(v) = valve {
-            crate::pressure::advance_lead_lag(&v, target, &mut w, dt_s);
-        }
-        if k % every == 0 {
-            ts.push(k as f64 * dt_s);
-            ys.push((line.chamber_pressure_abs_pa() - mean_pressure_abs_pa) / step_pa);
-        }
-    }
-    Ok((ts, ys))
+    Ok(())
 }

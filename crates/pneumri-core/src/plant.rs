@@ -10,7 +10,7 @@
 //! the atmosphere cancelling on the rod side (eq. (6) with P_a·A_r absorbed).
 //! With P1 = Pn + u and P2 = Pn − u this is eq. (7): M ẍ = (A1 + A2) u + Pn A_r + F_L + F_f.
 //!
-//! Two line models (`line.model`):
+//! Two line models (`line.model`), both behind the `line::Line` trait:
 //! - `foptd`: eq. (5) per line, the chamber pressure a delayed lead-lag of the
 //!   valve output, independent of the piston (the paper's model);
 //! - `distributed`: the valve (eq. 1) feeds a finite-volume line
@@ -26,12 +26,12 @@
 //! (semi-implicit, with the Karnopp stick test).
 
 use crate::daq::CommandPath;
-use crate::friction::FrictionLaw;
-use crate::pressure::{Cascade, CascadeState, HeldDelay, LeadLag};
-use crate::rig::{interp_clamped, LineModel, Rig};
 use crate::error::Result;
-use crate::line_distributed::{DistributedLine, LineParams};
-use crate::pressure::advance_lead_lag;
+use crate::friction::FrictionLaw;
+use crate::line::{ChannelLine, DistributedChannel, FoptdLine, Line, LineConstants};
+use crate::line_distributed::LineParams;
+use crate::pressure::{Cascade, LeadLag};
+use crate::rig::{interp_clamped, LineModel, Rig};
 
 /// Everything constant about the plant, derived once from a validated `Rig`.
 #[derive(Debug, Clone)]
@@ -84,6 +84,8 @@ pub struct Plant {
     pub cap_dead_volume_m3: f64,
     /// rod-side dead volume [m³]
     pub rod_dead_volume_m3: f64,
+    /// what both channels' lines share (cascade, delay, substep decays, atmosphere)
+    pub lines: LineConstants,
 }
 
 /// State of the piston [SI].
@@ -102,27 +104,8 @@ pub struct PistonState {
 pub struct Channel {
     /// the latest command given (before any delay), gauge [Pa]
     pub command_pa: f64,
-    /// the pressure dynamics, by line model
-    pub dynamics: ChannelDynamics,
-}
-
-/// Pressure-dynamics state of a channel.
-#[derive(Debug, Clone)]
-pub enum ChannelDynamics {
-    /// eq. (1) and eq. (5)
-    Foptd {
-        /// the valve command as the delayed input of the cascade, gauge [Pa]
-        delay: HeldDelay,
-        /// valve and line lag states [Pa]
-        lags: CascadeState,
-    },
-    /// eq. (1) and a finite-volume line ending in the chamber
-    Distributed {
-        /// valve lag state, gauge [Pa]
-        w_valve: f64,
-        /// the line and its chamber (absolute pressures inside)
-        line: Box<DistributedLine>,
-    },
+    /// the pressure dynamics, by line model (`line::Line`)
+    pub line: ChannelLine,
 }
 
 /// Everything that changes while the plant runs.
@@ -148,8 +131,10 @@ impl Plant {
             valve: LeadLag { pole_rad_s: rig.valve.pole_rad_s, hf_gain: rig.valve.hf_gain },
             line: LeadLag { pole_rad_s: rig.line.pole_rad_s, hf_gain: rig.line.hf_gain },
         };
+        let substep_decay = cascade.decay(1.0 / rig.simulation.substep_hz);
         Ok(Plant {
-            substep_decay: cascade.decay(1.0 / rig.simulation.substep_hz),
+            lines: LineConstants { cascade, delay_s: rig.line.delay_s, substep_decay, atmospheric_pa: rig.supply.atmospheric_pa },
+            substep_decay,
             mass_kg: rig.piston.mass_kg,
             cap_area_m2: rig.cylinder.cap_area_m2,
             rod_side_area_m2: rig.cylinder.rod_side_area_m2,
@@ -204,18 +189,12 @@ impl Plant {
         let pressures = self.balanced_pressures();
         let channel = |i: usize| Channel {
             command_pa: pressures[i],
-            dynamics: match self.line_model {
-                LineModel::Foptd => ChannelDynamics::Foptd {
-                    delay: HeldDelay::new(capacity, pressures[i]),
-                    lags: Cascade::steady(pressures[i]),
-                },
-                LineModel::Distributed => ChannelDynamics::Distributed {
-                    w_valve: pressures[i],
-                    line: Box::new(
-                        DistributedLine::new(&self.line_params, pressures[i] + self.atmospheric_pa, volumes[i])
-                            .expect("line parameters were validated with the rig"),
-                    ),
-                },
+            line: match self.line_model {
+                LineModel::Foptd => ChannelLine::Foptd(FoptdLine::steady(pressures[i], capacity)),
+                LineModel::Distributed => ChannelLine::Distributed(
+                    DistributedChannel::steady(&self.line_params, pressures[i], self.atmospheric_pa, volumes[i])
+                        .expect("line parameters were validated with the rig"),
+                ),
             },
         };
         PlantState {
@@ -236,10 +215,7 @@ impl Plant {
     /// Chamber pressure of one channel, gauge [Pa].
     #[inline]
     pub fn chamber_pressure(&self, ch: &Channel) -> f64 {
-        match &ch.dynamics {
-            ChannelDynamics::Foptd { delay, lags } => self.cascade.output(delay.current, lags),
-            ChannelDynamics::Distributed { line, .. } => line.chamber_pressure_abs_pa() - self.atmospheric_pa,
-        }
+        ch.line.chamber_pressure(&self.lines)
     }
 
     /// Chamber pressures (P1, P2), gauge [Pa].
@@ -251,10 +227,7 @@ impl Plant {
     /// Valve outlet pressure of one channel (foptd: the delayed equivalent), gauge [Pa].
     #[inline]
     pub fn valve_pressure(&self, ch: &Channel) -> f64 {
-        match &ch.dynamics {
-            ChannelDynamics::Foptd { delay, lags } => self.cascade.valve_output(delay.current, lags),
-            ChannelDynamics::Distributed { w_valve, .. } => self.cascade.valve.output(ch.command_pa, *w_valve),
-        }
+        ch.line.valve_pressure(&self.lines, ch.command_pa)
     }
 
     /// Applies new valve commands (gauge pressures as the valves see them) at
@@ -263,18 +236,18 @@ impl Plant {
     /// changes is full: more distinct command times within one delay than it
     /// was sized for (one per control period).
     pub fn set_commands(&self, s: &mut PlantState, p1_pa: f64, p2_pa: f64) -> Result<()> {
-        let t_eff = s.t_s + self.delay_s;
+        let t_s = s.t_s;
         for (i, (ch, p)) in s.channels.iter_mut().zip([p1_pa, p2_pa]).enumerate() {
             if p != ch.command_pa {
-                if let ChannelDynamics::Foptd { delay, .. } = &mut ch.dynamics {
-                    delay.push(t_eff, p).map_err(|full| {
+                {
+                    ch.line.command(&self.lines, t_s, p).map_err(|full| {
                         crate::error::Error::Fault(format!(
                             "line {}: {} pending command changes within the line delay of {} s at t = {} s; \
                              allowed: at most one per control period (the plant was commanded faster than control.rate_hz)",
                             i + 1,
                             full.capacity,
                             self.delay_s,
-                            s.t_s
+                            t_s
                         ))
                     })?;
                 }
@@ -297,34 +270,9 @@ impl Plant {
         let force = self.applied_force(s);
         let t0 = s.t_s;
         let t1 = (s.substep + 1) as f64 * h;
-        // Tolerance so that a change due exactly at t1 is not left for a
-        // zero-length interval in the next substep.
-        let tol = 1e-9 * h;
-        let (x, v) = (s.piston.x_m, s.piston.v_m_s);
+        let (volumes, rates) = self.chamber_volumes(s.piston.x_m, s.piston.v_m_s);
         for (i, ch) in s.channels.iter_mut().enumerate() {
-            match &mut ch.dynamics {
-                ChannelDynamics::Foptd { delay, lags } if delay.next_before(t1 + tol).is_none() => {
-                    // the common case: no command change reaches the lags in this substep
-                    self.cascade.advance_with(delay.current, lags, h, self.substep_decay);
-                }
-                ChannelDynamics::Foptd { delay, lags } => {
-                    let mut t = t0;
-                    while let Some((te, value)) = delay.next_before(t1 + tol) {
-                        let te = te.max(t);
-                        self.cascade.advance(delay.current, lags, te - t);
-                        t = te;
-                        delay.current = value;
-                        delay.pop();
-                    }
-                    self.cascade.advance(delay.current, lags, t1 - t);
-                }
-                ChannelDynamics::Distributed { w_valve, line } => {
-                    let (volumes, rates) = self.chamber_volumes(x, v);
-                    let inlet = self.cascade.valve.output(ch.command_pa, *w_valve) + self.atmospheric_pa;
-                    line.step(h, inlet, volumes[i], rates[i]);
-                    advance_lead_lag(&self.cascade.valve, ch.command_pa, w_valve, h);
-                }
-            }
+            ch.line.step(&self.lines, ch.command_pa, t0, t1, h, true, volumes[i], rates[i]);
         }
         piston_step(self, &mut s.piston, force, h);
         s.substep += 1;

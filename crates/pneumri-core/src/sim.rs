@@ -272,37 +272,19 @@ pub enum Component {
 /// up to `duration_s`, computed with the plant's own integration.
 /// Returns (t, response normalized to the step).
 pub fn step_response(rig: &Rig, component: Component, duration_s: f64, dt_s: f64) -> Result<(Vec<f64>, Vec<f64>)> {
-    use crate::pressure::{Cascade, HeldDelay, LeadLag};
+    use crate::line::{FoptdLine, LineConstants, IDENTITY};
+    use crate::pressure::{Cascade, LeadLag};
     crate::error::check_positive("duration_s", duration_s)?;
     crate::error::check_positive("dt_s", dt_s)?;
     check_sample_count("duration_s", duration_s, dt_s)?;
-    let identity = LeadLag { pole_rad_s: 1.0, hf_gain: 1.0 };
     let valve = LeadLag { pole_rad_s: rig.valve.pole_rad_s, hf_gain: rig.valve.hf_gain };
     let line = LeadLag { pole_rad_s: rig.line.pole_rad_s, hf_gain: rig.line.hf_gain };
-    let (cascade, delay) = match component {
-        Component::Valve => (Cascade { valve, line: identity }, 0.0),
-        Component::Line => (Cascade { valve: identity, line }, rig.line.delay_s),
+    let (cascade, delay_s) = match component {
+        Component::Valve => (Cascade { valve, line: IDENTITY }, 0.0),
+        Component::Line => (Cascade { valve: IDENTITY, line }, rig.line.delay_s),
         Component::ValveLine => (Cascade { valve, line }, rig.line.delay_s),
     };
-    let n = (duration_s / dt_s).round() as usize + 1;
-    let mut held = HeldDelay::new(2, 0.0);
-    held.push(delay, 1.0).expect("an empty queue takes one change");
-    let mut s = Cascade::steady(0.0);
-    let (mut ts, mut ys) = (Vec::with_capacity(n), Vec::with_capacity(n));
-    let mut t_prev = 0.0;
-    for i in 0..n {
-        let t = i as f64 * dt_s;
-        let mut t_cur = t_prev;
-        while let Some((te, v)) = held.next_before(t) {
-            cascade.advance(held.current, &mut s, te - t_cur);
-            t_cur = te;
-            held.current = v;
-            held.pop();
-        }
-        cascade.advance(held.current, &mut s, t - t_cur);
-        t_prev = t;
-        ts.push(t);
-        ys.push(cascade.output(held.current, &s));
-    }
-    Ok((ts, ys))
+    let k = LineConstants { cascade, delay_s, substep_decay: cascade.decay(dt_s), atmospheric_pa: rig.supply.atmospheric_pa };
+    // the foptd line of the plant, from rest, one command step at t = 0
+    crate::line::step_response(&mut FoptdLine::steady(0.0, 2), &k, 0.0, 1.0, 0.0, duration_s, dt_s, 1)
 }

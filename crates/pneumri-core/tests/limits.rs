@@ -109,11 +109,11 @@ fn the_line_response_path_has_the_rig_files_cell_limit() {
 fn a_line_response_that_would_run_for_hours_or_go_below_vacuum_is_refused() {
     let p = line(40);
     let dt = 0.9 * line_distributed::time_step_limit(&p).unwrap();
-    let (field, _) = field_of(line_distributed::step_response(&p, 377e3, 20e-6, 50e3, None, 1e6, dt, 1e-4).unwrap_err());
+    let (field, _) = field_of(pneumri_core::line::distributed_step_response(&p, 377e3, 20e-6, 50e3, None, 1e6, dt, 1e-4).unwrap_err());
     assert_eq!(field, "--duration-s");
     // a -500 kPa step from 377 kPa absolute would need a negative absolute pressure
-    let (field, allowed) = field_of(line_distributed::step_response(&p, 377e3, 20e-6, -500e3, None, 0.1, dt, 1e-4).unwrap_err());
+    let (field, allowed) = field_of(pneumri_core::line::distributed_step_response(&p, 377e3, 20e-6, -500e3, None, 0.1, dt, 1e-4).unwrap_err());
     assert_eq!(field, "--step-kpa");
     assert!(allowed.contains("positive absolute pressure"), "{allowed}");
-    assert!(line_distributed::step_response(&p, 377e3, 20e-6, 50e3, None, 0.05, dt, 1e-4).is_ok());
+    assert!(pneumri_core::line::distributed_step_response(&p, 377e3, 20e-6, 50e3, None, 0.05, dt, 1e-4).is_ok());
 }

@@ -39,7 +39,7 @@ fn line_step_response<'py>(
     };
     let valve = with_valve.then_some(LeadLag { pole_rad_s: r.valve.pole_rad_s, hf_gain: r.valve.hf_gain });
     let (t, y) = py
-        .detach(|| line_distributed::step_response(&params, mean_pressure_abs_pa, end_volume_m3, step_pa, valve, duration_s, dt, sample_dt_s))
+        .detach(|| pneumri_core::line::distributed_step_response(&params, mean_pressure_abs_pa, end_volume_m3, step_pa, valve, duration_s, dt, sample_dt_s))
         .py()?;
     Ok((PyArray1::from_vec(py, t), PyArray1::from_vec(py, y)))
 }
