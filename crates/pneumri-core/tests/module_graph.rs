@@ -41,12 +41,18 @@ fn graph(src: &Path) -> BTreeMap<String, BTreeSet<String>> {
     for entry in std::fs::read_dir(src).unwrap() {
         let path = entry.unwrap().path();
         let name = path.file_stem().unwrap().to_string_lossy().to_string();
-        if path.extension().is_some_and(|e| e == "rs") && name != "lib" {
-            let text = std::fs::read_to_string(&path).unwrap();
-            // unit tests may use anything: they are not part of the layering
-            let code = without_test_modules(&text);
-            modules.insert(name, code);
-        }
+        // a module is a file `name.rs` or a directory `name/` (mod.rs and its
+        // submodules, taken together as one node)
+        let files: Vec<std::path::PathBuf> = if path.is_dir() {
+            std::fs::read_dir(&path).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|e| e == "rs")).collect()
+        } else if path.extension().is_some_and(|e| e == "rs") && name != "lib" {
+            vec![path.clone()]
+        } else {
+            continue;
+        };
+        // unit tests may use anything: they are not part of the layering
+        let code: String = files.iter().map(|f| without_test_modules(&std::fs::read_to_string(f).unwrap())).collect();
+        modules.insert(name, code);
     }
     let names: BTreeSet<String> = modules.keys().cloned().collect();
     modules
@@ -137,7 +143,7 @@ fn the_detector_finds_a_cycle() {
 #[test]
 fn pneumri_core_has_no_import_cycle() {
     let g = graph(&crate_src("pneumri-core"));
-    assert!(g.len() > 10 && g["sim"].contains("step"), "{g:?}");
+    assert!(g.len() > 10 && g["sim"].contains("step") && g["controller"].contains("pressure"), "{g:?}");
     assert_eq!(find_cycle(&g), None, "{g:#?}");
 }
 
