@@ -3,8 +3,6 @@
 //! encoder's counting. The same functions serve the simulator and the real-time
 //! backends, so a simulated command is quantized exactly as the card would.
 
-use crate::rig::Rig;
-
 /// Analog output: volts per code and range.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AnalogOut {
@@ -19,16 +17,6 @@ pub struct AnalogOut {
 }
 
 impl AnalogOut {
-    /// The card's analog outputs as described by the rig.
-    pub fn from_rig(rig: &Rig) -> Self {
-        let max_code = (1u64 << rig.daq.ao_bits) as f64;
-        AnalogOut {
-            min_v: rig.daq.ao_min_v,
-            max_v: rig.daq.ao_max_v,
-            lsb_v: (rig.daq.ao_max_v - rig.daq.ao_min_v) / max_code,
-            max_code: (1u32 << rig.daq.ao_bits) - 1,
-        }
-    }
 
     /// The code the card is given for `volts` (rounded, clamped to the range).
     #[inline]
@@ -61,9 +49,6 @@ pub struct ValveMap {
 }
 
 impl ValveMap {
-    pub fn from_rig(rig: &Rig) -> Self {
-        ValveMap { full_scale_v: rig.valve.full_scale_v, max_pressure_pa: rig.valve.max_pressure_pa }
-    }
 
     /// Command voltage for a desired gauge pressure, clamped to the valve's range.
     #[inline]
@@ -92,9 +77,6 @@ pub struct CommandPath {
 }
 
 impl CommandPath {
-    pub fn from_rig(rig: &Rig) -> Self {
-        CommandPath { valve: ValveMap::from_rig(rig), ao: AnalogOut::from_rig(rig) }
-    }
 
     /// (code, volts, realised pressure) for a desired gauge pressure.
     #[inline]

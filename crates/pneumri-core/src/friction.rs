@@ -9,8 +9,6 @@
 //! level Fc + Fs (1.6 N times the position factor) and lets it break away
 //! above it. The whole of eq. (9) is scaled by the rig's position map.
 
-use crate::rig::Rig;
-
 /// Eq. (9)'s coefficients.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FrictionLaw {
@@ -25,16 +23,6 @@ pub struct FrictionLaw {
 }
 
 impl FrictionLaw {
-    pub fn from_rig(rig: &Rig) -> Self {
-        let f = &rig.friction;
-        FrictionLaw {
-            coulomb_n: f.coulomb_n,
-            viscous_n_s_per_m: f.viscous_n_s_per_m,
-            stribeck_n: f.stribeck_n,
-            stribeck_velocity_m_s: f.stribeck_velocity_m_s,
-        }
-    }
-
     /// Magnitude of the sliding friction at speed |v| (eq. 9), unscaled [N].
     #[inline]
     pub fn sliding_magnitude(&self, speed: f64) -> f64 {
@@ -47,6 +35,24 @@ impl FrictionLaw {
     pub fn static_level(&self) -> f64 {
         self.coulomb_n + self.stribeck_n
     }
+}
+
+/// Piecewise-linear interpolation of (xs, ys) at x, constant beyond the ends.
+pub fn interp_clamped(xs: &[f64], ys: &[f64], x: f64) -> f64 {
+    let n = xs.len();
+    if x <= xs[0] {
+        return ys[0];
+    }
+    if x >= xs[n - 1] {
+        return ys[n - 1];
+    }
+    // The maps are short (a handful of points): a linear scan is fastest.
+    let mut i = 1;
+    while xs[i] < x {
+        i += 1;
+    }
+    let (x0, x1, y0, y1) = (xs[i - 1], xs[i], ys[i - 1], ys[i]);
+    y0 + (y1 - y0) * (x - x0) / (x1 - x0)
 }
 
 #[cfg(test)]

@@ -7,9 +7,21 @@
 //! chamber and calls only the trait; `step_response` is the one step response
 //! of any line, used by the core, the CLI and Python.
 
+use serde::{Deserialize, Serialize};
+
 use crate::error::{Error, Result};
 use crate::line_distributed::{DistributedLine, LineParams};
 use crate::pressure::{advance_lead_lag, Cascade, CascadeState, HeldDelay, LeadLag, QueueFull};
+
+/// Which transmission-line model the plant uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LineModel {
+    /// the paper's eq. (5): first order plus dead time
+    Foptd,
+    /// finite-volume compressible flow with the chambers as terminating volumes
+    Distributed,
+}
 
 /// What every channel's line shares: the valve and line lags, the transport
 /// delay, the substep's precomputed decays, the atmosphere.

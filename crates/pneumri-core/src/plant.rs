@@ -30,8 +30,9 @@ use crate::error::Result;
 use crate::friction::FrictionLaw;
 use crate::line::{ChannelLine, DistributedChannel, FoptdLine, Line, LineConstants};
 use crate::line_distributed::LineParams;
-use crate::pressure::{Cascade, LeadLag};
-use crate::rig::{interp_clamped, LineModel, Rig};
+use crate::pressure::Cascade;
+use crate::friction::interp_clamped;
+use crate::line::LineModel;
 
 /// Everything constant about the plant, derived once from a validated `Rig`.
 #[derive(Debug, Clone)]
@@ -123,44 +124,6 @@ pub struct PlantState {
 }
 
 impl Plant {
-    /// Compiles a validated rig into plant constants.
-    pub fn new(rig: &Rig) -> Result<Plant> {
-        rig.validate()?;
-        let substeps = rig.substeps_per_tick();
-        let cascade = Cascade {
-            valve: LeadLag { pole_rad_s: rig.valve.pole_rad_s, hf_gain: rig.valve.hf_gain },
-            line: LeadLag { pole_rad_s: rig.line.pole_rad_s, hf_gain: rig.line.hf_gain },
-        };
-        let substep_decay = cascade.decay(1.0 / rig.simulation.substep_hz);
-        Ok(Plant {
-            lines: LineConstants { cascade, delay_s: rig.line.delay_s, substep_decay, atmospheric_pa: rig.supply.atmospheric_pa },
-            substep_decay,
-            mass_kg: rig.piston.mass_kg,
-            cap_area_m2: rig.cylinder.cap_area_m2,
-            rod_side_area_m2: rig.cylinder.rod_side_area_m2,
-            stroke_m: rig.cylinder.stroke_m,
-            nominal_pa: rig.nominal_gauge_pa(),
-            friction: FrictionLaw::from_rig(rig),
-            friction_position_m: rig.friction.position_m.clone(),
-            friction_scale: rig.friction.scale.clone(),
-            stick_velocity_m_s: rig.friction.stick_velocity_m_s,
-            cascade,
-            delay_s: rig.line.delay_s,
-            dt_s: 1.0 / rig.simulation.substep_hz,
-            substeps,
-            period_s: 1.0 / rig.control.rate_hz,
-            count_m: rig.encoder.count_m,
-            command_path: CommandPath::from_rig(rig),
-            initial_position_m: rig.piston.initial_position_m,
-            balanced_pa: rig.balanced_pressures_pa(),
-            line_model: rig.line.model,
-            line_params: rig.distributed_line_params(),
-            atmospheric_pa: rig.supply.atmospheric_pa,
-            cap_dead_volume_m3: rig.cylinder.cap_dead_volume_m3,
-            rod_dead_volume_m3: rig.cylinder.rod_dead_volume_m3,
-        })
-    }
-
     /// Chamber volumes (V1, V2) and their rates at position x, velocity v [m³, m³/s].
     #[inline]
     pub fn chamber_volumes(&self, x: f64, v: f64) -> ([f64; 2], [f64; 2]) {

@@ -16,7 +16,14 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::daq::{AnalogOut, CommandPath, ValveMap};
 use crate::error::{check_range, Error, Result};
+use crate::friction::FrictionLaw;
+use crate::line::{LineConstants};
+use crate::plant::Plant;
+use crate::pressure::{Cascade, LeadLag};
+pub use crate::friction::interp_clamped;
+pub use crate::line::LineModel;
 pub use crate::parse::{apply_override, deserialize_table};
 
 /// The built-in rig of the paper (Yang, Tan, McMillan, Gullapalli, Desai).
@@ -127,15 +134,6 @@ pub struct Valve {
     pub max_pressure_pa: f64,
 }
 
-/// Which transmission-line model the plant uses.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum LineModel {
-    /// the paper's eq. (5): first order plus dead time
-    Foptd,
-    /// finite-volume compressible flow with the chambers as terminating volumes
-    Distributed,
-}
 
 /// The two transmission lines (identical).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -508,22 +506,88 @@ pub fn check_span(field: &str, value: f64, max: f64) -> Result<f64> {
     }
 }
 
-/// Piecewise-linear interpolation of (xs, ys) at x, constant beyond the ends.
-pub fn interp_clamped(xs: &[f64], ys: &[f64], x: f64) -> f64 {
-    let n = xs.len();
-    if x <= xs[0] {
-        return ys[0];
+
+// ---- Compiling the rig: the component modules take only their own
+// parameters; the rig builds them (they never see the whole rig). ----
+
+impl Plant {
+    /// Compiles a validated rig into plant constants.
+    pub fn new(rig: &Rig) -> Result<Plant> {
+        rig.validate()?;
+        let substeps = rig.substeps_per_tick();
+        let cascade = Cascade {
+            valve: LeadLag { pole_rad_s: rig.valve.pole_rad_s, hf_gain: rig.valve.hf_gain },
+            line: LeadLag { pole_rad_s: rig.line.pole_rad_s, hf_gain: rig.line.hf_gain },
+        };
+        let substep_decay = cascade.decay(1.0 / rig.simulation.substep_hz);
+        Ok(Plant {
+            lines: LineConstants { cascade, delay_s: rig.line.delay_s, substep_decay, atmospheric_pa: rig.supply.atmospheric_pa },
+            substep_decay,
+            mass_kg: rig.piston.mass_kg,
+            cap_area_m2: rig.cylinder.cap_area_m2,
+            rod_side_area_m2: rig.cylinder.rod_side_area_m2,
+            stroke_m: rig.cylinder.stroke_m,
+            nominal_pa: rig.nominal_gauge_pa(),
+            friction: FrictionLaw::from_rig(rig),
+            friction_position_m: rig.friction.position_m.clone(),
+            friction_scale: rig.friction.scale.clone(),
+            stick_velocity_m_s: rig.friction.stick_velocity_m_s,
+            cascade,
+            delay_s: rig.line.delay_s,
+            dt_s: 1.0 / rig.simulation.substep_hz,
+            substeps,
+            period_s: 1.0 / rig.control.rate_hz,
+            count_m: rig.encoder.count_m,
+            command_path: CommandPath::from_rig(rig),
+            initial_position_m: rig.piston.initial_position_m,
+            balanced_pa: rig.balanced_pressures_pa(),
+            line_model: rig.line.model,
+            line_params: rig.distributed_line_params(),
+            atmospheric_pa: rig.supply.atmospheric_pa,
+            cap_dead_volume_m3: rig.cylinder.cap_dead_volume_m3,
+            rod_dead_volume_m3: rig.cylinder.rod_dead_volume_m3,
+        })
     }
-    if x >= xs[n - 1] {
-        return ys[n - 1];
+}
+
+impl FrictionLaw {
+    /// Eq. (9) with the rig's `[friction]` coefficients.
+    pub fn from_rig(rig: &Rig) -> Self {
+        let f = &rig.friction;
+        FrictionLaw {
+            coulomb_n: f.coulomb_n,
+            viscous_n_s_per_m: f.viscous_n_s_per_m,
+            stribeck_n: f.stribeck_n,
+            stribeck_velocity_m_s: f.stribeck_velocity_m_s,
+        }
     }
-    // The maps are short (a handful of points): a linear scan is fastest.
-    let mut i = 1;
-    while xs[i] < x {
-        i += 1;
+}
+
+impl AnalogOut {
+    /// The card's analog outputs as described by the rig.
+    pub fn from_rig(rig: &Rig) -> Self {
+        let max_code = (1u64 << rig.daq.ao_bits) as f64;
+        AnalogOut {
+            min_v: rig.daq.ao_min_v,
+            max_v: rig.daq.ao_max_v,
+            lsb_v: (rig.daq.ao_max_v - rig.daq.ao_min_v) / max_code,
+            max_code: (1u32 << rig.daq.ao_bits) - 1,
+        }
     }
-    let (x0, x1, y0, y1) = (xs[i - 1], xs[i], ys[i - 1], ys[i]);
-    y0 + (y1 - y0) * (x - x0) / (x1 - x0)
+}
+
+impl ValveMap {
+    /// The rig's valve command map (`valve.full_scale_v`, `valve.max_pressure_pa`).
+    pub fn from_rig(rig: &Rig) -> Self {
+        ValveMap { full_scale_v: rig.valve.full_scale_v, max_pressure_pa: rig.valve.max_pressure_pa }
+    }
+}
+
+impl CommandPath {
+    /// The rig's valve range and DAQ analog output.
+    pub fn from_rig(rig: &Rig) -> Self {
+        CommandPath { valve: ValveMap::from_rig(rig), ao: AnalogOut::from_rig(rig) }
+    }
 }
 
 #[cfg(test)]
