@@ -22,6 +22,7 @@ pub mod plant;
 pub mod pressure;
 pub mod profile;
 pub mod rig;
+pub mod signals;
 pub mod sim;
 pub mod step;
 // further physics modules (added by their features):

@@ -55,27 +55,8 @@ pub struct Sample {
     pub force_raw_n: f64,
 }
 
-/// Signal names and SI units of `Sample`, in field order. Traces, logs and
-/// plots share these names.
-pub const SIGNALS: &[(&str, &str)] = &[
-    ("t", "s"),
-    ("setpoint", "m"),
-    ("position", "m"),
-    ("position_true", "m"),
-    ("velocity", "m/s"),
-    ("velocity_true", "m/s"),
-    ("command", "Pa"),
-    ("valve1_command", "Pa"),
-    ("valve2_command", "Pa"),
-    ("valve1_volts", "V"),
-    ("valve2_volts", "V"),
-    ("p1", "Pa"),
-    ("p2", "Pa"),
-    ("friction", "N"),
-    ("force_external", "N"),
-    ("force_measured", "N"),
-    ("force_raw", "N"),
-];
+/// Signal names and SI units of `Sample`, in field order (the registry, `signals`).
+pub use crate::signals::SIGNALS;
 
 impl Sample {
     /// A sample with every signal NaN (not measured).

@@ -400,5 +400,12 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(simulate_batch_known, m)?)?;
     m.add_function(wrap_pyfunction!(step_response, m)?)?;
     m.add("SIGNALS", SIGNALS.to_vec())?;
+    // (name, unit, hardware channel or "", description) of every signal: the core's registry
+    let table: Vec<(&str, &str, &str, &str)> = pneumri_core::signals::SAMPLE_SIGNALS
+        .iter()
+        .chain(pneumri_core::signals::LOOP_SIGNALS.iter())
+        .map(|s| (s.name, s.unit, s.channel, s.description))
+        .collect();
+    m.add("SIGNAL_TABLE", table)?;
     Ok(())
 }

@@ -34,19 +34,12 @@ pub enum Status {
     Error(&'static str),
 }
 
-/// Names of the state channels, in the order of `Readings::channel_values`.
-pub const STATE_CHANNELS: &[&str] = &[
-    "piston/position",
-    "force/z",
-    "piston/position_true",
-    "piston/velocity_true",
-    "chamber1/pressure",
-    "chamber2/pressure",
-    "piston/friction",
-];
+/// Names of the state channels, in the order of `Readings::channel_values`
+/// (from the core's signal registry).
+pub const STATE_CHANNELS: &[&str] = &pneumri_core::signals::STATE_CHANNELS;
 
-/// Names of the command channels.
-pub const COMMAND_CHANNELS: &[&str] = &["valve1/command", "valve2/command", "valve1/volts", "valve2/volts"];
+/// Names of the command channels (from the core's signal registry).
+pub const COMMAND_CHANNELS: &[&str] = &pneumri_core::signals::COMMAND_CHANNELS;
 
 /// The state channels after a `read`.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -70,17 +70,7 @@ pub enum LogItem {
 
 /// Tick fields in message order: (name, unit). Names of `pneumri_core::SIGNALS` where they exist.
 /// The loop's own fields of a tick message, besides the `SIGNALS` of `Sample`.
-pub const TICK_FIELDS: &[(&str, &str)] = &[
-    ("tick", "-"),
-    ("period", "s"),
-    ("work", "s"),
-    ("latency", "s"),
-    ("encoder_counts", "counts"),
-    ("force_volts", "V"),
-    ("overruns", "-"),
-    ("read_status", "0 ok, 1 no data, 2 error"),
-    ("supervisor", "ok | safe_hold | vented"),
-];
+pub const TICK_FIELDS: &[(&str, &str)] = pneumri_core::signals::LOOP_FIELDS;
 
 fn tick_schema() -> String {
     let mut props = String::new();
