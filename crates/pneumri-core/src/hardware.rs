@@ -99,6 +99,21 @@ pub struct ForceSettings {
     pub to_controller: bool,
 }
 
+impl ForceSettings {
+    /// The sensor's output voltage for a force [V] (the volt map, one place
+    /// for the virtual rig that produces volts and the loop that reads them).
+    #[inline]
+    pub fn volts(&self, force_n: f64) -> f64 {
+        self.offset_v + force_n / self.n_per_v
+    }
+
+    /// The force for a sensor voltage [N] (every backend: mock, virtual, comedi).
+    #[inline]
+    pub fn newtons(&self, volts: f64) -> f64 {
+        (volts - self.offset_v) * self.n_per_v
+    }
+}
+
 impl Default for ForceSettings {
     fn default() -> Self {
         ForceSettings { n_per_v: 1.0, offset_v: 0.0, to_controller: false }

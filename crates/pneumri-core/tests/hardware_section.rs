@@ -43,3 +43,13 @@ fn the_typed_settings_carry_the_documented_defaults() {
     assert!((h.safety.soft_max_m - (rig.cylinder.stroke_m - 0.002)).abs() < 1e-15);
     assert_eq!(h.virtual_.address, "127.0.0.1:47600");
 }
+
+#[test]
+fn the_force_volt_map_round_trips_and_has_the_set_sensitivity() {
+    let o = [("hardware.force.n_per_v".to_string(), "2.5".to_string()), ("hardware.force.offset_v".to_string(), "0.5".to_string())];
+    let f = Rig::builtin("desai2011", &o).unwrap().unwrap().hardware_settings().unwrap().force;
+    // 10 N at 2.5 N/V over a 0.5 V offset: 4.5 V
+    assert!((f.volts(10.0) - 4.5).abs() < 1e-12);
+    assert!((f.newtons(4.5) - 10.0).abs() < 1e-12);
+    assert_eq!(f.newtons(0.5), 0.0);
+}

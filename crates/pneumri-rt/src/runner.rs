@@ -309,7 +309,7 @@ fn run_loop(
         let status = hw.read(t, measured_period, &mut readings);
         let position = readings.counts as f64 * count_m;
         let setpoint = profile.setpoint_at(t);
-        let force_n = (readings.force_volts - force.offset_v) * force.n_per_v;
+        let force_n = force.newtons(readings.force_volts);
         let mut input = TickInput {
             t_s: t,
             tick,

@@ -225,7 +225,7 @@ impl VirtualRig {
         let force_v = if self.active.nonfinite_force {
             f64::NAN
         } else {
-            self.force.offset_v + self.last_force_n / self.force.n_per_v
+            self.force.volts(self.last_force_n)
         };
         Reply {
             kind,
