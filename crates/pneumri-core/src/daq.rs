@@ -3,6 +3,9 @@
 //! encoder's counting. The same functions serve the simulator and the real-time
 //! backends, so a simulated command is quantized exactly as the card would.
 
+use serde::{Deserialize, Serialize};
+
+use crate::error::{check_range, Error, Result};
 /// Analog output: volts per code and range.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AnalogOut {
@@ -112,6 +115,64 @@ pub fn unwrap_counter(previous: i64, raw: u64, bits: u32) -> i64 {
 #[inline]
 pub fn wrap_counter(count: i64, bits: u32) -> u64 {
     (count as i128).rem_euclid(1i128 << bits) as u64
+}
+
+/// The linear encoder.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Encoder {
+    /// travel per count [m]
+    pub count_m: f64,
+    /// width of the hardware counter, which wraps [bits]
+    pub counter_bits: u32,
+}
+
+
+/// The data-acquisition card.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Daq {
+    /// analog output resolution [bits]
+    pub ao_bits: u32,
+    /// analog output range, low end [V]
+    pub ao_min_v: f64,
+    /// analog output range, high end [V]
+    pub ao_max_v: f64,
+    /// analog input resolution [bits]
+    pub ai_bits: u32,
+    /// analog input range, low end [V]
+    pub ai_min_v: f64,
+    /// analog input range, high end [V]
+    pub ai_max_v: f64,
+}
+
+impl Encoder {
+    /// Checks every value of the section; the first violation names its key.
+    pub fn validate(&self) -> Result<()> {
+        check_range("encoder.count_m", self.count_m, 1e-9, 0.01)?;
+        if !(8..=64).contains(&self.counter_bits) {
+            return Err(Error::input("encoder.counter_bits", self.counter_bits, "an integer from 8 to 64"));
+        }
+        Ok(())
+    }
+}
+
+impl Daq {
+    /// Checks every value of the section; the first violation names its key.
+    pub fn validate(&self) -> Result<()> {
+        let d = self;
+        for (key, bits) in [("daq.ao_bits", d.ao_bits), ("daq.ai_bits", d.ai_bits)] {
+            if !(1..=24).contains(&bits) {
+                return Err(Error::input(key, bits, "an integer from 1 to 24"));
+            }
+        }
+        for (lo_key, lo, hi) in [("daq.ao_max_v", d.ao_min_v, d.ao_max_v), ("daq.ai_max_v", d.ai_min_v, d.ai_max_v)] {
+            if !(lo.is_finite() && hi.is_finite() && hi > lo) {
+                return Err(Error::input(lo_key, hi, format!("a finite voltage above the range's low end ({lo} V)")));
+            }
+        }
+        Ok(())
+    }
 }
 
 #[cfg(test)]

@@ -81,3 +81,13 @@ pub fn check_sample_count(field: &str, duration_s: f64, dt_s: f64) -> Result<()>
     }
     Ok(())
 }
+
+/// A finite number in (0, `max`], naming `field` (an upper bound keeps memory,
+/// time and every derived quantity finite; docs/rig.md, Limits).
+pub fn check_span(field: &str, value: f64, max: f64) -> Result<f64> {
+    if value.is_finite() && value > 0.0 && value <= max {
+        Ok(value)
+    } else {
+        Err(Error::input(field, value, format!("a finite number in (0, {max:e}]")))
+    }
+}

@@ -9,6 +9,9 @@
 //! level Fc + Fs (1.6 N times the position factor) and lets it break away
 //! above it. The whole of eq. (9) is scaled by the rig's position map.
 
+use serde::{Deserialize, Serialize};
+
+use crate::error::{check_range, check_span, Error, Result};
 /// Eq. (9)'s coefficients.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FrictionLaw {
@@ -53,6 +56,61 @@ pub fn interp_clamped(xs: &[f64], ys: &[f64], x: f64) -> f64 {
     }
     let (x0, x1, y0, y1) = (xs[i - 1], xs[i], ys[i - 1], ys[i]);
     y0 + (y1 - y0) * (x - x0) / (x1 - x0)
+}
+
+/// Friction, eq. (9), scaled along the stroke; opposes motion.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Friction {
+    /// Coulomb level Fc [N]
+    pub coulomb_n: f64,
+    /// viscous coefficient b [N s/m]
+    pub viscous_n_s_per_m: f64,
+    /// Stribeck excess Fs: static friction is Fc + Fs [N]
+    pub stribeck_n: f64,
+    /// Stribeck velocity vs [m/s]
+    pub stribeck_velocity_m_s: f64,
+    /// Karnopp stick window: below this speed the piston may stick [m/s]
+    pub stick_velocity_m_s: f64,
+    /// positions of the friction map, increasing [m]
+    pub position_m: Vec<f64>,
+    /// friction scale factor at each position, piecewise linear, held beyond the ends [-]
+    pub scale: Vec<f64>,
+}
+
+impl Friction {
+    /// Checks every value of the section; the first violation names its key.
+    pub fn validate(&self) -> Result<()> {
+        let f = self;
+        check_range("friction.coulomb_n", f.coulomb_n, 0.0, 1e6)?;
+        check_range("friction.viscous_n_s_per_m", f.viscous_n_s_per_m, 0.0, 1e9)?;
+        check_range("friction.stribeck_n", f.stribeck_n, 0.0, 1e6)?;
+        check_span("friction.stribeck_velocity_m_s", f.stribeck_velocity_m_s, 100.0)?;
+        check_span("friction.stick_velocity_m_s", f.stick_velocity_m_s, 1.0)?;
+        if f.position_m.is_empty() || f.position_m.len() != f.scale.len() {
+            return Err(Error::input(
+                "friction.scale",
+                format!("{} values", f.scale.len()),
+                format!("one value per entry of friction.position_m ({} entries, at least 1)", f.position_m.len()),
+            ));
+        }
+        for (i, w) in f.position_m.windows(2).enumerate() {
+            if !(w[1] > w[0]) {
+                return Err(Error::input(
+                    format!("friction.position_m[{}]", i + 1),
+                    w[1],
+                    format!("strictly increasing positions (previous is {})", w[0]),
+                ));
+            }
+        }
+        for (i, &p) in f.position_m.iter().enumerate() {
+            check_range(&format!("friction.position_m[{i}]"), p, -1.0, 10.0)?;
+        }
+        for (i, &s) in f.scale.iter().enumerate() {
+            check_range(&format!("friction.scale[{i}]"), s, 0.0, 1e3)?;
+        }
+        Ok(())
+    }
 }
 
 #[cfg(test)]

@@ -58,7 +58,9 @@
 //!
 //! `step` does not allocate: all state and scratch arrays are allocated in `new`.
 
-use crate::error::{check_positive, check_range, Error, Result};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{check_positive, check_range, check_span, Error, Result};
 
 
 /// The most finite volumes per line (the rig file and the line-response path
@@ -833,3 +835,39 @@ pub fn check_step_response(
     }
     Ok(())
 }
+
+/// Properties of the working gas.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Air {
+    /// specific gas constant [J/(kg K)]
+    pub gas_constant_j_kg_k: f64,
+    /// ratio of specific heats [-]
+    pub gamma: f64,
+    /// dynamic viscosity [Pa s]
+    pub viscosity_pa_s: f64,
+    /// temperature [K]
+    pub temperature_k: f64,
+    /// Prandtl number, for the distributed line's wall heat transfer [-]
+    #[serde(default = "crate::line_distributed::default_prandtl")]
+    pub prandtl_number: f64,
+}
+
+
+pub(crate) fn default_prandtl() -> f64 {
+    0.71
+}
+
+impl Air {
+    /// Checks every value of the section; the first violation names its key.
+    pub fn validate(&self) -> Result<()> {
+        let a = self;
+        check_span("air.gas_constant_j_kg_k", a.gas_constant_j_kg_k, 1e5)?;
+        check_range("air.gamma", a.gamma, 1.0, 2.0)?;
+        check_span("air.viscosity_pa_s", a.viscosity_pa_s, 1.0)?;
+        check_span("air.temperature_k", a.temperature_k, 2000.0)?;
+        check_range("air.prandtl_number", a.prandtl_number, 0.1, 10.0)?;
+        Ok(())
+    }
+}
+

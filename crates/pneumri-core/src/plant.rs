@@ -25,8 +25,10 @@
 //! and its rate at the substep's start); then the piston integrates
 //! (semi-implicit, with the Karnopp stick test).
 
+use serde::{Deserialize, Serialize};
+
+use crate::error::{check_range, check_span, Error, Result};
 use crate::daq::CommandPath;
-use crate::error::Result;
 use crate::friction::FrictionLaw;
 use crate::line::{ChannelLine, DistributedChannel, FoptdLine, Line, LineConstants};
 use crate::line_distributed::LineParams;
@@ -300,3 +302,118 @@ fn clamp_to_stops(p: &Plant, s: &mut PistonState) {
         }
     }
 }
+
+/// The moving load.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Piston {
+    /// moving mass: piston-rod, slider, force sensor, encoder head, needle [kg]
+    pub mass_kg: f64,
+    /// position at t = 0, measured from the retracted end stop [m]
+    #[serde(default)]
+    pub initial_position_m: f64,
+}
+
+
+/// The double-acting single-rod cylinder.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Cylinder {
+    /// cap-side piston area A1: chamber 1 pushes towards +x [m²]
+    pub cap_area_m2: f64,
+    /// rod-side annulus area A2 = A1 − Ar: chamber 2 pushes towards −x [m²]
+    pub rod_side_area_m2: f64,
+    /// stroke: end stops at 0 and here [m]
+    pub stroke_m: f64,
+    /// cap-side volume at x = 0, ports included [m³]
+    pub cap_dead_volume_m3: f64,
+    /// rod-side volume at x = stroke, ports included [m³]
+    pub rod_dead_volume_m3: f64,
+}
+
+
+/// Whether a pressure is measured against vacuum or the atmosphere.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PressureReference {
+    Gauge,
+    Absolute,
+}
+
+
+/// The operating point of both chambers.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Supply {
+    /// nominal chamber pressure: P1 = Pn + u, P2 = Pn − u [Pa]
+    pub nominal_pa: f64,
+    /// reference of `nominal_pa`
+    pub pressure_reference: PressureReference,
+    /// ambient pressure [Pa]
+    pub atmospheric_pa: f64,
+}
+
+
+/// The proportional pressure valves, eq. (1): (g s + p)/(s + p).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Valve {
+    /// pole p of the valve model [rad/s]
+    pub pole_rad_s: f64,
+    /// high-frequency gain g of the valve model (DC gain is 1) [-]
+    pub hf_gain: f64,
+    /// command voltage at which the valve outputs `max_pressure_pa` [V]
+    pub full_scale_v: f64,
+    /// valve outlet pressure at full-scale command, gauge; 0 V gives 0 Pa gauge [Pa]
+    pub max_pressure_pa: f64,
+}
+
+impl Piston {
+    /// Checks every value of the section; the first violation names its key.
+    pub fn validate(&self) -> Result<()> {
+        check_span("piston.mass_kg", self.mass_kg, 1e3)?;
+        Ok(())
+    }
+}
+
+impl Cylinder {
+    /// Checks every value of the section; the first violation names its key.
+    pub fn validate(&self) -> Result<()> {
+        let c = self;
+        check_span("cylinder.cap_area_m2", c.cap_area_m2, 1.0)?;
+        check_span("cylinder.rod_side_area_m2", c.rod_side_area_m2, 1.0)?;
+        if c.rod_side_area_m2 >= c.cap_area_m2 {
+            return Err(Error::input(
+                "cylinder.rod_side_area_m2",
+                c.rod_side_area_m2,
+                format!("less than cylinder.cap_area_m2 = {} (the rod takes the difference)", c.cap_area_m2),
+            ));
+        }
+        check_span("cylinder.stroke_m", c.stroke_m, 10.0)?;
+        check_range("cylinder.cap_dead_volume_m3", c.cap_dead_volume_m3, 0.0, 1.0)?;
+        check_range("cylinder.rod_dead_volume_m3", c.rod_dead_volume_m3, 0.0, 1.0)?;
+        Ok(())
+    }
+}
+
+impl Supply {
+    /// Checks every value of the section; the first violation names its key.
+    pub fn validate(&self) -> Result<()> {
+        check_span("supply.atmospheric_pa", self.atmospheric_pa, 2e5)?;
+        check_span("supply.nominal_pa", self.nominal_pa, 1e7)?;
+        Ok(())
+    }
+}
+
+impl Valve {
+    /// Checks every value of the section; the first violation names its key.
+    pub fn validate(&self) -> Result<()> {
+        let v = self;
+        check_span("valve.pole_rad_s", v.pole_rad_s, 1e6)?;
+        check_range("valve.hf_gain", v.hf_gain, 0.0, 1.0)?;
+        check_span("valve.full_scale_v", v.full_scale_v, 1e3)?;
+        check_span("valve.max_pressure_pa", v.max_pressure_pa, 1e7)?;
+        Ok(())
+    }
+}
+

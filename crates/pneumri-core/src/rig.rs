@@ -17,12 +17,16 @@
 use serde::{Deserialize, Serialize};
 
 use crate::daq::{AnalogOut, CommandPath, ValveMap};
+pub use crate::error::check_span;
 use crate::error::{check_range, Error, Result};
 use crate::friction::FrictionLaw;
 use crate::line::{LineConstants};
 use crate::plant::Plant;
 use crate::pressure::{Cascade, LeadLag};
-pub use crate::friction::interp_clamped;
+pub use crate::daq::{Daq, Encoder};
+pub use crate::friction::{interp_clamped, Friction};
+pub use crate::line_distributed::Air;
+pub use crate::plant::{Cylinder, Piston, PressureReference, Supply, Valve};
 pub use crate::line::LineModel;
 pub use crate::parse::{apply_override, deserialize_table};
 
@@ -73,66 +77,10 @@ pub struct Rig {
     pub hardware: toml::Table,
 }
 
-/// The moving load.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Piston {
-    /// moving mass: piston-rod, slider, force sensor, encoder head, needle [kg]
-    pub mass_kg: f64,
-    /// position at t = 0, measured from the retracted end stop [m]
-    #[serde(default)]
-    pub initial_position_m: f64,
-}
 
-/// The double-acting single-rod cylinder.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Cylinder {
-    /// cap-side piston area A1: chamber 1 pushes towards +x [m²]
-    pub cap_area_m2: f64,
-    /// rod-side annulus area A2 = A1 − Ar: chamber 2 pushes towards −x [m²]
-    pub rod_side_area_m2: f64,
-    /// stroke: end stops at 0 and here [m]
-    pub stroke_m: f64,
-    /// cap-side volume at x = 0, ports included [m³]
-    pub cap_dead_volume_m3: f64,
-    /// rod-side volume at x = stroke, ports included [m³]
-    pub rod_dead_volume_m3: f64,
-}
 
-/// Whether a pressure is measured against vacuum or the atmosphere.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum PressureReference {
-    Gauge,
-    Absolute,
-}
 
-/// The operating point of both chambers.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Supply {
-    /// nominal chamber pressure: P1 = Pn + u, P2 = Pn − u [Pa]
-    pub nominal_pa: f64,
-    /// reference of `nominal_pa`
-    pub pressure_reference: PressureReference,
-    /// ambient pressure [Pa]
-    pub atmospheric_pa: f64,
-}
 
-/// The proportional pressure valves, eq. (1): (g s + p)/(s + p).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Valve {
-    /// pole p of the valve model [rad/s]
-    pub pole_rad_s: f64,
-    /// high-frequency gain g of the valve model (DC gain is 1) [-]
-    pub hf_gain: f64,
-    /// command voltage at which the valve outputs `max_pressure_pa` [V]
-    pub full_scale_v: f64,
-    /// valve outlet pressure at full-scale command, gauge; 0 V gives 0 Pa gauge [Pa]
-    pub max_pressure_pa: f64,
-}
 
 
 /// The two transmission lines (identical).
@@ -157,53 +105,8 @@ pub struct Line {
     pub polytropic_index: f64,
 }
 
-/// Friction, eq. (9), scaled along the stroke; opposes motion.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Friction {
-    /// Coulomb level Fc [N]
-    pub coulomb_n: f64,
-    /// viscous coefficient b [N s/m]
-    pub viscous_n_s_per_m: f64,
-    /// Stribeck excess Fs: static friction is Fc + Fs [N]
-    pub stribeck_n: f64,
-    /// Stribeck velocity vs [m/s]
-    pub stribeck_velocity_m_s: f64,
-    /// Karnopp stick window: below this speed the piston may stick [m/s]
-    pub stick_velocity_m_s: f64,
-    /// positions of the friction map, increasing [m]
-    pub position_m: Vec<f64>,
-    /// friction scale factor at each position, piecewise linear, held beyond the ends [-]
-    pub scale: Vec<f64>,
-}
 
-/// The linear encoder.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Encoder {
-    /// travel per count [m]
-    pub count_m: f64,
-    /// width of the hardware counter, which wraps [bits]
-    pub counter_bits: u32,
-}
 
-/// The data-acquisition card.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Daq {
-    /// analog output resolution [bits]
-    pub ao_bits: u32,
-    /// analog output range, low end [V]
-    pub ao_min_v: f64,
-    /// analog output range, high end [V]
-    pub ao_max_v: f64,
-    /// analog input resolution [bits]
-    pub ai_bits: u32,
-    /// analog input range, low end [V]
-    pub ai_min_v: f64,
-    /// analog input range, high end [V]
-    pub ai_max_v: f64,
-}
 
 /// The controller's sampling.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -221,26 +124,7 @@ pub struct Simulation {
     pub substep_hz: f64,
 }
 
-/// Properties of the working gas.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Air {
-    /// specific gas constant [J/(kg K)]
-    pub gas_constant_j_kg_k: f64,
-    /// ratio of specific heats [-]
-    pub gamma: f64,
-    /// dynamic viscosity [Pa s]
-    pub viscosity_pa_s: f64,
-    /// temperature [K]
-    pub temperature_k: f64,
-    /// Prandtl number, for the distributed line's wall heat transfer [-]
-    #[serde(default = "default_prandtl")]
-    pub prandtl_number: f64,
-}
 
-fn default_prandtl() -> f64 {
-    0.71
-}
 
 impl Rig {
     /// Parses and validates a rig from TOML text, after applying `overrides`
@@ -269,26 +153,15 @@ impl Rig {
 
     /// Checks every value; the first violation is returned, naming its key.
     pub fn validate(&self) -> Result<()> {
-        // Upper bounds (docs/rig.md, Limits): generous for any pneumatic robot,
-        // tight enough that every derived quantity stays finite.
-        check_span("piston.mass_kg", self.piston.mass_kg, 1e3)?;
+        // Each section checks its own values in its module (`Piston::validate`,
+        // `Friction::validate`, …; upper bounds in docs/rig.md, Limits); what is
+        // left here is the one cross-section check of the rig.
+        self.piston.validate()?;
+        self.cylinder.validate()?;
         let c = &self.cylinder;
-        check_span("cylinder.cap_area_m2", c.cap_area_m2, 1.0)?;
-        check_span("cylinder.rod_side_area_m2", c.rod_side_area_m2, 1.0)?;
-        if c.rod_side_area_m2 >= c.cap_area_m2 {
-            return Err(Error::input(
-                "cylinder.rod_side_area_m2",
-                c.rod_side_area_m2,
-                format!("less than cylinder.cap_area_m2 = {} (the rod takes the difference)", c.cap_area_m2),
-            ));
-        }
-        check_span("cylinder.stroke_m", c.stroke_m, 10.0)?;
-        check_range("cylinder.cap_dead_volume_m3", c.cap_dead_volume_m3, 0.0, 1.0)?;
-        check_range("cylinder.rod_dead_volume_m3", c.rod_dead_volume_m3, 0.0, 1.0)?;
         check_range("piston.initial_position_m", self.piston.initial_position_m, 0.0, c.stroke_m)?;
 
-        check_span("supply.atmospheric_pa", self.supply.atmospheric_pa, 2e5)?;
-        check_span("supply.nominal_pa", self.supply.nominal_pa, 1e7)?;
+        self.supply.validate()?;
         let pn = self.nominal_gauge_pa();
         if !(pn > 0.0) {
             return Err(Error::input(
@@ -298,10 +171,7 @@ impl Rig {
             ));
         }
         let v = &self.valve;
-        check_span("valve.pole_rad_s", v.pole_rad_s, 1e6)?;
-        check_range("valve.hf_gain", v.hf_gain, 0.0, 1.0)?;
-        check_span("valve.full_scale_v", v.full_scale_v, 1e3)?;
-        check_span("valve.max_pressure_pa", v.max_pressure_pa, 1e7)?;
+        v.validate()?;
         if pn >= v.max_pressure_pa {
             return Err(Error::input(
                 "supply.nominal_pa",
@@ -320,50 +190,10 @@ impl Rig {
         }
         check_range("line.polytropic_index", l.polytropic_index, 1.0, self.air.gamma.max(1.0))?;
 
-        let f = &self.friction;
-        check_range("friction.coulomb_n", f.coulomb_n, 0.0, 1e6)?;
-        check_range("friction.viscous_n_s_per_m", f.viscous_n_s_per_m, 0.0, 1e9)?;
-        check_range("friction.stribeck_n", f.stribeck_n, 0.0, 1e6)?;
-        check_span("friction.stribeck_velocity_m_s", f.stribeck_velocity_m_s, 100.0)?;
-        check_span("friction.stick_velocity_m_s", f.stick_velocity_m_s, 1.0)?;
-        if f.position_m.is_empty() || f.position_m.len() != f.scale.len() {
-            return Err(Error::input(
-                "friction.scale",
-                format!("{} values", f.scale.len()),
-                format!("one value per entry of friction.position_m ({} entries, at least 1)", f.position_m.len()),
-            ));
-        }
-        for (i, w) in f.position_m.windows(2).enumerate() {
-            if !(w[1] > w[0]) {
-                return Err(Error::input(
-                    format!("friction.position_m[{}]", i + 1),
-                    w[1],
-                    format!("strictly increasing positions (previous is {})", w[0]),
-                ));
-            }
-        }
-        for (i, &p) in f.position_m.iter().enumerate() {
-            check_range(&format!("friction.position_m[{i}]"), p, -1.0, 10.0)?;
-        }
-        for (i, &s) in f.scale.iter().enumerate() {
-            check_range(&format!("friction.scale[{i}]"), s, 0.0, 1e3)?;
-        }
-
-        check_range("encoder.count_m", self.encoder.count_m, 1e-9, 0.01)?;
-        if !(8..=64).contains(&self.encoder.counter_bits) {
-            return Err(Error::input("encoder.counter_bits", self.encoder.counter_bits, "an integer from 8 to 64"));
-        }
+        self.friction.validate()?;
+        self.encoder.validate()?;
+        self.daq.validate()?;
         let d = &self.daq;
-        for (key, bits) in [("daq.ao_bits", d.ao_bits), ("daq.ai_bits", d.ai_bits)] {
-            if !(1..=24).contains(&bits) {
-                return Err(Error::input(key, bits, "an integer from 1 to 24"));
-            }
-        }
-        for (lo_key, lo, hi) in [("daq.ao_max_v", d.ao_min_v, d.ao_max_v), ("daq.ai_max_v", d.ai_min_v, d.ai_max_v)] {
-            if !(lo.is_finite() && hi.is_finite() && hi > lo) {
-                return Err(Error::input(lo_key, hi, format!("a finite voltage above the range's low end ({lo} V)")));
-            }
-        }
         if v.full_scale_v > d.ao_max_v || d.ao_min_v > 0.0 {
             return Err(Error::input(
                 "valve.full_scale_v",
@@ -389,12 +219,7 @@ impl Rig {
                 format!("an integer multiple of control.rate_hz = {rate} Hz"),
             ));
         }
-        let a = &self.air;
-        check_span("air.gas_constant_j_kg_k", a.gas_constant_j_kg_k, 1e5)?;
-        check_range("air.gamma", a.gamma, 1.0, 2.0)?;
-        check_span("air.viscosity_pa_s", a.viscosity_pa_s, 1.0)?;
-        check_span("air.temperature_k", a.temperature_k, 2000.0)?;
-        check_range("air.prandtl_number", a.prandtl_number, 0.1, 10.0)?;
+        self.air.validate()?;
         if self.line.model == LineModel::Distributed {
             let params = self.distributed_line_params();
             params.validate()?;
@@ -496,15 +321,6 @@ impl Rig {
     }
 }
 
-/// A finite number in (0, `max`], naming `field` (an upper bound keeps memory,
-/// time and every derived quantity finite; docs/rig.md, Limits).
-pub fn check_span(field: &str, value: f64, max: f64) -> Result<f64> {
-    if value.is_finite() && value > 0.0 && value <= max {
-        Ok(value)
-    } else {
-        Err(Error::input(field, value, format!("a finite number in (0, {max:e}]")))
-    }
-}
 
 
 // ---- Compiling the rig: the component modules take only their own
