@@ -47,12 +47,23 @@ impl std::error::Error for Error {}
 /// The core's result type.
 pub type Result<T> = std::result::Result<T, Error>;
 
+/// A number as a person reads it in a message: plain for everyday
+/// magnitudes, in exponent form when huge or tiny (1e308, not 309 digits).
+pub fn fmt_number(value: f64) -> String {
+    let a = value.abs();
+    if value.is_finite() && value != 0.0 && !(1e-4..1e15).contains(&a) {
+        format!("{value:e}")
+    } else {
+        format!("{value}")
+    }
+}
+
 /// Checks that `value` is finite and lies in `[lo, hi]`; names `field` otherwise.
 pub fn check_range(field: &str, value: f64, lo: f64, hi: f64) -> Result<f64> {
     if value.is_finite() && value >= lo && value <= hi {
         Ok(value)
     } else {
-        Err(Error::input(field, value, format!("a finite number in [{lo}, {hi}]")))
+        Err(Error::input(field, fmt_number(value), format!("a finite number in [{lo}, {hi}]")))
     }
 }
 
@@ -61,7 +72,7 @@ pub fn check_positive(field: &str, value: f64) -> Result<f64> {
     if value.is_finite() && value > 0.0 {
         Ok(value)
     } else {
-        Err(Error::input(field, value, "a finite number > 0"))
+        Err(Error::input(field, fmt_number(value), "a finite number > 0"))
     }
 }
 
@@ -75,7 +86,7 @@ pub fn check_sample_count(field: &str, duration_s: f64, dt_s: f64) -> Result<()>
     if !(n <= MAX_RESPONSE_SAMPLES) {
         return Err(Error::input(
             field,
-            format!("{duration_s} s at dt_s = {dt_s} s ({n:.3e} samples)"),
+            format!("{} s at dt_s = {} s ({n:.3e} samples)", fmt_number(duration_s), fmt_number(dt_s)),
             format!("at most {MAX_RESPONSE_SAMPLES:e} samples: duration_s / dt_s <= {MAX_RESPONSE_SAMPLES:e}"),
         ));
     }
@@ -88,6 +99,21 @@ pub fn check_span(field: &str, value: f64, max: f64) -> Result<f64> {
     if value.is_finite() && value > 0.0 && value <= max {
         Ok(value)
     } else {
-        Err(Error::input(field, value, format!("a finite number in (0, {max:e}]")))
+        Err(Error::input(field, fmt_number(value), format!("a finite number in (0, {max:e}]")))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn huge_and_tiny_values_are_shown_in_exponent_form() {
+        assert_eq!(fmt_number(1e308), "1e308");
+        assert_eq!(fmt_number(1e-12), "1e-12");
+        assert_eq!(fmt_number(0.675), "0.675");
+        assert_eq!(fmt_number(f64::NAN), "NaN");
+        let e = check_span("piston.mass_kg", 1e308, 1e3).unwrap_err().to_string();
+        assert_eq!(e, "piston.mass_kg: got 1e308; allowed: a finite number in (0, 1e3]");
     }
 }

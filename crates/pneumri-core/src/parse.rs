@@ -38,7 +38,8 @@ pub fn deserialize_table<T: serde::de::DeserializeOwned>(table: toml::Table, wha
     serde_path_to_error::deserialize(value).map_err(|e| {
         let path = e.path().to_string();
         let inner = e.into_inner().to_string();
-        let inner = inner.trim();
+        // the parser's first line says it; the path is named already (no "in `key`" line)
+        let inner = inner.lines().next().unwrap_or("").trim();
         if path == "." || path.is_empty() {
             Error::Parse(format!("{what}: {inner}"))
         } else {
