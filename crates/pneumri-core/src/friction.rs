@@ -33,6 +33,25 @@ impl FrictionLaw {
         self.coulomb_n + self.stribeck_n * (-r * r).exp() + self.viscous_n_s_per_m * speed
     }
 
+    /// Karnopp stick–slip over one substep at velocity `v` under the applied
+    /// force `force` (everything but friction) with the position factor
+    /// `factor`: None while the piston sticks (inside the stick window and
+    /// |force| at most the static level, friction then holds the force);
+    /// otherwise the friction force, opposing the motion or, when breaking
+    /// away, the force [N].
+    #[inline]
+    pub fn karnopp(&self, v: f64, force: f64, factor: f64, stick_velocity_m_s: f64) -> Option<f64> {
+        if v.abs() < stick_velocity_m_s {
+            let static_n = factor * self.static_level();
+            if force.abs() <= static_n {
+                return None;
+            }
+            Some(-force.signum() * factor * self.sliding_magnitude(v.abs()))
+        } else {
+            Some(-v.signum() * factor * self.sliding_magnitude(v.abs()))
+        }
+    }
+
     /// Largest force the stuck piston resists, unscaled [N].
     #[inline]
     pub fn static_level(&self) -> f64 {
@@ -79,6 +98,12 @@ pub struct Friction {
 }
 
 impl Friction {
+    /// The map's scale factor at position `x` (piecewise linear, held beyond the ends).
+    #[inline]
+    pub fn factor_at(&self, x: f64) -> f64 {
+        interp_clamped(&self.position_m, &self.scale, x)
+    }
+
     /// Checks every value of the section; the first violation names its key.
     pub fn validate(&self) -> Result<()> {
         let f = self;

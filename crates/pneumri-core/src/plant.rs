@@ -262,18 +262,12 @@ impl Plant {
 pub fn piston_step(p: &Plant, s: &mut PistonState, force: f64, h: f64) {
     let factor = p.friction_factor(s.x_m);
     let v = s.v_m_s;
-    let friction = if v.abs() < p.stick_velocity_m_s {
-        let static_n = factor * p.friction.static_level();
-        if force.abs() <= static_n {
-            // stuck: friction holds the applied force
-            s.v_m_s = 0.0;
-            s.friction_n = -force;
-            clamp_to_stops(p, s);
-            return;
-        }
-        -force.signum() * factor * p.friction.sliding_magnitude(v.abs())
-    } else {
-        -v.signum() * factor * p.friction.sliding_magnitude(v.abs())
+    let Some(friction) = p.friction.karnopp(v, force, factor, p.stick_velocity_m_s) else {
+        // stuck: friction holds the applied force
+        s.v_m_s = 0.0;
+        s.friction_n = -force;
+        clamp_to_stops(p, s);
+        return;
     };
     let mut v_new = v + (force + friction) / p.mass_kg * h;
     // A velocity sign change within one substep ends at rest: friction alone

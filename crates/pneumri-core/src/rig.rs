@@ -317,7 +317,7 @@ impl Rig {
 
     /// Friction scale factor at position `x` (piecewise linear, held beyond the ends).
     pub fn friction_scale(&self, x: f64) -> f64 {
-        interp_clamped(&self.friction.position_m, &self.friction.scale, x)
+        self.friction.factor_at(x)
     }
 }
 
