@@ -1,28 +1,35 @@
 """`pneumri run --backend virtual --lockstep` against `simulate` (issue 10):
 the same encoder counts at every tick, through the CLI and a real virtual-rig
-process, for the needle insertion with the phantom."""
+process, for fig6 with SMC I and for the needle insertion with the phantom."""
 
 import numpy as np
+import pytest
 
 import pneumri
 from pneumri.rt.log import read_log
 
+# frozen_time_s: the supervisor's frozen-encoder check (not under test) trips at
+# the fig6 step at 42 s after a long hold; the measured force goes to the
+# controller as in `simulate`
 RIG = ["hardware.force.to_controller=true", "hardware.safety.frozen_time_s=100", "hardware.rt_priority=0", "hardware.lock_memory=false"]
 
 
-def test_lockstep_run_of_the_insertion_has_the_encoder_counts_of_simulate(cli, tmp_path):
+@pytest.mark.parametrize("profile, tissue", [("fig6", False), ("insertion", True)])
+def test_lockstep_run_has_the_encoder_counts_of_simulate(cli, tmp_path, profile, tissue):
     log = tmp_path / "run.mcap"
-    argv = ["run", "--backend", "virtual", "--lockstep", "--profile", "insertion", "--controller", "smc1", "--log", log, "--no-status"]
+    argv = ["run", "--backend", "virtual", "--lockstep", "--profile", profile, "--controller", "smc1", "--log", log, "--no-status"]
     for s in RIG:
         argv += ["--set", s]
     assert cli(*argv) == 0
     df = read_log(log)
     rig = pneumri.load_rig("desai2011", RIG)
     # the virtual rig's force sensor reports its raw (uncompensated) reading
-    trace = pneumri.simulate(rig, "smc1", "insertion", tissue=True, compensate_hysteresis=False)
+    trace = pneumri.simulate(rig, "smc1", profile, tissue=tissue, compensate_hysteresis=False)
     sim_counts = np.floor(trace["position"] / rig["encoder.count_m"] + 0.5).astype(np.int64)
     assert len(df) == len(sim_counts)
     mismatch = np.flatnonzero(df["encoder_counts"].to_numpy() != sim_counts)
     assert mismatch.size == 0, f"first differing tick {mismatch[:1]}"
-    # the needle went through the phantom: the sensor read a resisting force
-    assert np.nanmin(df["force_measured_n"].to_numpy()) < -0.5
+    assert np.ptp(sim_counts) > 1000  # the slider really moved
+    if tissue:
+        # the needle went through the phantom: the sensor read a resisting force
+        assert np.nanmin(df["force_measured_n"].to_numpy()) < -0.5
