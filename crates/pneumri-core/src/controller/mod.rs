@@ -144,6 +144,18 @@ mod tests {
     }
 
     #[test]
+    fn the_shared_key_list_is_exactly_the_estimator_settings() {
+        // `EstimatorParams::KEYS` splits a controller file between the estimator
+        // and the law: it must name every field of the struct and nothing else
+        let serialized = toml::Table::try_from(ControllerConfig::builtin("smc1").unwrap().unwrap().estimator).unwrap();
+        let mut fields: Vec<&str> = serialized.keys().map(|k| k.as_str()).collect();
+        let mut keys = EstimatorParams::KEYS.to_vec();
+        fields.sort_unstable();
+        keys.sort_unstable();
+        assert_eq!(fields, keys);
+    }
+
+    #[test]
     fn filtered_difference_follows_a_ramp() {
         let mut e = VelocityEstimator::new(10.0, 0.002);
         let slope = 0.03;
