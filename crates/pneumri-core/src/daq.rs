@@ -3,8 +3,9 @@
 //! encoder's counting. The same functions serve the simulator and the real-time
 //! backends, so a simulated command is quantized exactly as the card would.
 
-use crate::rig::Rig;
+use serde::{Deserialize, Serialize};
 
+use crate::error::{check_range, Error, Result};
 /// Analog output: volts per code and range.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AnalogOut {
@@ -19,16 +20,6 @@ pub struct AnalogOut {
 }
 
 impl AnalogOut {
-    /// The card's analog outputs as described by the rig.
-    pub fn from_rig(rig: &Rig) -> Self {
-        let max_code = (1u64 << rig.daq.ao_bits) as f64;
-        AnalogOut {
-            min_v: rig.daq.ao_min_v,
-            max_v: rig.daq.ao_max_v,
-            lsb_v: (rig.daq.ao_max_v - rig.daq.ao_min_v) / max_code,
-            max_code: (1u32 << rig.daq.ao_bits) - 1,
-        }
-    }
 
     /// The code the card is given for `volts` (rounded, clamped to the range).
     #[inline]
@@ -61,9 +52,6 @@ pub struct ValveMap {
 }
 
 impl ValveMap {
-    pub fn from_rig(rig: &Rig) -> Self {
-        ValveMap { full_scale_v: rig.valve.full_scale_v, max_pressure_pa: rig.valve.max_pressure_pa }
-    }
 
     /// Command voltage for a desired gauge pressure, clamped to the valve's range.
     #[inline]
@@ -92,9 +80,6 @@ pub struct CommandPath {
 }
 
 impl CommandPath {
-    pub fn from_rig(rig: &Rig) -> Self {
-        CommandPath { valve: ValveMap::from_rig(rig), ao: AnalogOut::from_rig(rig) }
-    }
 
     /// (code, volts, realised pressure) for a desired gauge pressure.
     #[inline]
@@ -130,6 +115,64 @@ pub fn unwrap_counter(previous: i64, raw: u64, bits: u32) -> i64 {
 #[inline]
 pub fn wrap_counter(count: i64, bits: u32) -> u64 {
     (count as i128).rem_euclid(1i128 << bits) as u64
+}
+
+/// The linear encoder.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Encoder {
+    /// travel per count [m]
+    pub count_m: f64,
+    /// width of the hardware counter, which wraps [bits]
+    pub counter_bits: u32,
+}
+
+
+/// The data-acquisition card.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Daq {
+    /// analog output resolution [bits]
+    pub ao_bits: u32,
+    /// analog output range, low end [V]
+    pub ao_min_v: f64,
+    /// analog output range, high end [V]
+    pub ao_max_v: f64,
+    /// analog input resolution [bits]
+    pub ai_bits: u32,
+    /// analog input range, low end [V]
+    pub ai_min_v: f64,
+    /// analog input range, high end [V]
+    pub ai_max_v: f64,
+}
+
+impl Encoder {
+    /// Checks every value of the section; the first violation names its key.
+    pub fn validate(&self) -> Result<()> {
+        check_range("encoder.count_m", self.count_m, 1e-9, 0.01)?;
+        if !(8..=64).contains(&self.counter_bits) {
+            return Err(Error::input("encoder.counter_bits", self.counter_bits, "an integer from 8 to 64"));
+        }
+        Ok(())
+    }
+}
+
+impl Daq {
+    /// Checks every value of the section; the first violation names its key.
+    pub fn validate(&self) -> Result<()> {
+        let d = self;
+        for (key, bits) in [("daq.ao_bits", d.ao_bits), ("daq.ai_bits", d.ai_bits)] {
+            if !(1..=24).contains(&bits) {
+                return Err(Error::input(key, bits, "an integer from 1 to 24"));
+            }
+        }
+        for (lo_key, lo, hi) in [("daq.ao_max_v", d.ao_min_v, d.ao_max_v), ("daq.ai_max_v", d.ai_min_v, d.ai_max_v)] {
+            if !(lo.is_finite() && hi.is_finite() && hi > lo) {
+                return Err(Error::input(lo_key, hi, format!("a finite voltage above the range's low end ({lo} V)")));
+            }
+        }
+        Ok(())
+    }
 }
 
 #[cfg(test)]

@@ -58,7 +58,19 @@
 //!
 //! `step` does not allocate: all state and scratch arrays are allocated in `new`.
 
-use crate::error::{check_positive, check_range, Error, Result};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{check_positive, check_range, check_span, Error, Result};
+
+
+/// The most finite volumes per line (the rig file and the line-response path
+/// alike): a 9 m line at 10 000 cells has 0.9 mm cells, far below any
+/// wavelength the valve can excite.
+pub const MAX_CELLS: usize = 10_000;
+
+/// The most cell updates one step response computes (about a minute on one
+/// core): time stays finite for any duration, time step and cell count.
+pub const MAX_CELL_STEPS: f64 = 1e9;
 
 /// Reynolds number where the laminar–turbulent blend starts.
 const RE_LAMINAR: f64 = 2000.0;
@@ -112,9 +124,11 @@ impl LineParams {
     pub fn validate(&self) -> Result<()> {
         check_positive("line.length_m", self.length_m)?;
         check_positive("line.inner_diameter_m", self.inner_diameter_m)?;
-        if self.cells == 0 || self.cells > 1_000_000 {
-            return Err(Error::input("line.cells", self.cells, "an integer in [1, 1000000]"));
+        if self.cells == 0 || self.cells > MAX_CELLS {
+            return Err(Error::input("line.cells", self.cells, format!("an integer in [1, {MAX_CELLS}]")));
         }
+        check_range("line.length_m", self.length_m, 1e-3, 1e3)?;
+        check_range("line.inner_diameter_m", self.inner_diameter_m, 1e-4, 0.1)?;
         check_positive("line.gas_constant_j_kg_k", self.gas_constant_j_kg_k)?;
         check_positive("line.temperature_k", self.temperature_k)?;
         check_positive("line.viscosity_pa_s", self.viscosity_pa_s)?;
@@ -786,46 +800,74 @@ mod tests {
     }
 }
 
-/// Step response of a line closed by a fixed end volume: the inlet steps from
-/// `mean_pressure_abs_pa` by `step_pa` at t = 0 (through the valve lag first,
-/// when `valve` is given). Returns (t, end-pressure change / step) sampled
-/// every `sample_dt_s`, integrated at `dt_s`.
-pub fn step_response(
+/// The checks of a distributed line step response (`line::distributed_step_response`):
+/// pressures, volume, step, time step stability and the limits on work.
+pub fn check_step_response(
     p: &LineParams,
     mean_pressure_abs_pa: f64,
     end_volume_m3: f64,
     step_pa: f64,
-    valve: Option<crate::pressure::LeadLag>,
     duration_s: f64,
     dt_s: f64,
-    sample_dt_s: f64,
-) -> Result<(Vec<f64>, Vec<f64>)> {
+) -> Result<()> {
     check_positive("--mean-pressure-kpa-abs", mean_pressure_abs_pa)?;
     check_positive("--end-volume-cm3", end_volume_m3)?;
     check_positive("--duration-s", duration_s)?;
     if !(step_pa.is_finite() && step_pa != 0.0) {
         return Err(Error::input("--step-kpa", step_pa / 1e3, "a finite, non-zero pressure step"));
     }
-    check_time_step(p, dt_s, mean_pressure_abs_pa + step_pa.abs())?;
-    let mut line = DistributedLine::new(p, mean_pressure_abs_pa, end_volume_m3)?;
-    let every = ((sample_dt_s / dt_s).round() as usize).max(1);
-    let n = (duration_s / dt_s).round() as usize;
-    let (mut ts, mut ys) = (vec![0.0], vec![0.0]);
-    let target = mean_pressure_abs_pa + step_pa;
-    let mut w = mean_pressure_abs_pa;
-    for k in 1..=n {
-        let inlet = match valve {
-            Some(v) => v.output(target, w),
-            None => target,
-        };
-        line.step(dt_s, inlet, end_volume_m3, 0.0);
-        if let Some(v) = valve {
-            crate::pressure::advance_lead_lag(&v, target, &mut w, dt_s);
-        }
-        if k % every == 0 {
-            ts.push(k as f64 * dt_s);
-            ys.push((line.chamber_pressure_abs_pa() - mean_pressure_abs_pa) / step_pa);
-        }
+    if !(mean_pressure_abs_pa + step_pa > 0.0) {
+        return Err(Error::input(
+            "--step-kpa",
+            step_pa / 1e3,
+            format!("a step that leaves a positive absolute pressure (above -{} kPa)", mean_pressure_abs_pa / 1e3),
+        ));
     }
-    Ok((ts, ys))
+    check_time_step(p, dt_s, mean_pressure_abs_pa + step_pa.abs())?;
+    crate::error::check_sample_count("--duration-s", duration_s, dt_s)?;
+    let cell_steps = duration_s / dt_s * p.cells as f64;
+    if !(cell_steps <= MAX_CELL_STEPS) {
+        return Err(Error::input(
+            "--duration-s",
+            duration_s,
+            format!("at most {MAX_CELL_STEPS:e} cell updates (cells x duration / dt = {cell_steps:.3e}): a shorter duration or fewer cells"),
+        ));
+    }
+    Ok(())
 }
+
+/// Properties of the working gas.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Air {
+    /// specific gas constant [J/(kg K)]
+    pub gas_constant_j_kg_k: f64,
+    /// ratio of specific heats [-]
+    pub gamma: f64,
+    /// dynamic viscosity [Pa s]
+    pub viscosity_pa_s: f64,
+    /// temperature [K]
+    pub temperature_k: f64,
+    /// Prandtl number, for the distributed line's wall heat transfer [-]
+    #[serde(default = "crate::line_distributed::default_prandtl")]
+    pub prandtl_number: f64,
+}
+
+
+pub(crate) fn default_prandtl() -> f64 {
+    0.71
+}
+
+impl Air {
+    /// Checks every value of the section; the first violation names its key.
+    pub fn validate(&self) -> Result<()> {
+        let a = self;
+        check_span("air.gas_constant_j_kg_k", a.gas_constant_j_kg_k, 1e5)?;
+        check_range("air.gamma", a.gamma, 1.0, 2.0)?;
+        check_span("air.viscosity_pa_s", a.viscosity_pa_s, 1.0)?;
+        check_span("air.temperature_k", a.temperature_k, 2000.0)?;
+        check_range("air.prandtl_number", a.prandtl_number, 0.1, 10.0)?;
+        Ok(())
+    }
+}
+

@@ -10,7 +10,7 @@
 //! the atmosphere cancelling on the rod side (eq. (6) with P_a·A_r absorbed).
 //! With P1 = Pn + u and P2 = Pn − u this is eq. (7): M ẍ = (A1 + A2) u + Pn A_r + F_L + F_f.
 //!
-//! Two line models (`line.model`):
+//! Two line models (`line.model`), both behind the `line::Line` trait:
 //! - `foptd`: eq. (5) per line, the chamber pressure a delayed lead-lag of the
 //!   valve output, independent of the piston (the paper's model);
 //! - `distributed`: the valve (eq. 1) feeds a finite-volume line
@@ -25,13 +25,16 @@
 //! and its rate at the substep's start); then the piston integrates
 //! (semi-implicit, with the Karnopp stick test).
 
+use serde::{Deserialize, Serialize};
+
+use crate::error::{check_range, check_span, Error, Result};
 use crate::daq::CommandPath;
 use crate::friction::FrictionLaw;
-use crate::pressure::{Cascade, CascadeState, HeldDelay, LeadLag};
-use crate::rig::{interp_clamped, LineModel, Rig};
-use crate::error::Result;
-use crate::line_distributed::{DistributedLine, LineParams};
-use crate::pressure::advance_lead_lag;
+use crate::line::{ChannelLine, DistributedChannel, FoptdLine, Line, LineConstants};
+use crate::line_distributed::LineParams;
+use crate::pressure::Cascade;
+use crate::friction::interp_clamped;
+use crate::line::LineModel;
 
 /// Everything constant about the plant, derived once from a validated `Rig`.
 #[derive(Debug, Clone)]
@@ -84,6 +87,8 @@ pub struct Plant {
     pub cap_dead_volume_m3: f64,
     /// rod-side dead volume [m³]
     pub rod_dead_volume_m3: f64,
+    /// what both channels' lines share (cascade, delay, substep decays, atmosphere)
+    pub lines: LineConstants,
 }
 
 /// State of the piston [SI].
@@ -102,27 +107,8 @@ pub struct PistonState {
 pub struct Channel {
     /// the latest command given (before any delay), gauge [Pa]
     pub command_pa: f64,
-    /// the pressure dynamics, by line model
-    pub dynamics: ChannelDynamics,
-}
-
-/// Pressure-dynamics state of a channel.
-#[derive(Debug, Clone)]
-pub enum ChannelDynamics {
-    /// eq. (1) and eq. (5)
-    Foptd {
-        /// the valve command as the delayed input of the cascade, gauge [Pa]
-        delay: HeldDelay,
-        /// valve and line lag states [Pa]
-        lags: CascadeState,
-    },
-    /// eq. (1) and a finite-volume line ending in the chamber
-    Distributed {
-        /// valve lag state, gauge [Pa]
-        w_valve: f64,
-        /// the line and its chamber (absolute pressures inside)
-        line: Box<DistributedLine>,
-    },
+    /// the pressure dynamics, by line model (`line::Line`)
+    pub line: ChannelLine,
 }
 
 /// Everything that changes while the plant runs.
@@ -140,42 +126,6 @@ pub struct PlantState {
 }
 
 impl Plant {
-    /// Compiles a validated rig into plant constants.
-    pub fn new(rig: &Rig) -> Result<Plant> {
-        rig.validate()?;
-        let substeps = rig.substeps_per_tick();
-        let cascade = Cascade {
-            valve: LeadLag { pole_rad_s: rig.valve.pole_rad_s, hf_gain: rig.valve.hf_gain },
-            line: LeadLag { pole_rad_s: rig.line.pole_rad_s, hf_gain: rig.line.hf_gain },
-        };
-        Ok(Plant {
-            substep_decay: cascade.decay(1.0 / rig.simulation.substep_hz),
-            mass_kg: rig.piston.mass_kg,
-            cap_area_m2: rig.cylinder.cap_area_m2,
-            rod_side_area_m2: rig.cylinder.rod_side_area_m2,
-            stroke_m: rig.cylinder.stroke_m,
-            nominal_pa: rig.nominal_gauge_pa(),
-            friction: FrictionLaw::from_rig(rig),
-            friction_position_m: rig.friction.position_m.clone(),
-            friction_scale: rig.friction.scale.clone(),
-            stick_velocity_m_s: rig.friction.stick_velocity_m_s,
-            cascade,
-            delay_s: rig.line.delay_s,
-            dt_s: 1.0 / rig.simulation.substep_hz,
-            substeps,
-            period_s: 1.0 / rig.control.rate_hz,
-            count_m: rig.encoder.count_m,
-            command_path: CommandPath::from_rig(rig),
-            initial_position_m: rig.piston.initial_position_m,
-            balanced_pa: rig.balanced_pressures_pa(),
-            line_model: rig.line.model,
-            line_params: rig.distributed_line_params(),
-            atmospheric_pa: rig.supply.atmospheric_pa,
-            cap_dead_volume_m3: rig.cylinder.cap_dead_volume_m3,
-            rod_dead_volume_m3: rig.cylinder.rod_dead_volume_m3,
-        })
-    }
-
     /// Chamber volumes (V1, V2) and their rates at position x, velocity v [m³, m³/s].
     #[inline]
     pub fn chamber_volumes(&self, x: f64, v: f64) -> ([f64; 2], [f64; 2]) {
@@ -204,18 +154,12 @@ impl Plant {
         let pressures = self.balanced_pressures();
         let channel = |i: usize| Channel {
             command_pa: pressures[i],
-            dynamics: match self.line_model {
-                LineModel::Foptd => ChannelDynamics::Foptd {
-                    delay: HeldDelay::new(capacity, pressures[i]),
-                    lags: Cascade::steady(pressures[i]),
-                },
-                LineModel::Distributed => ChannelDynamics::Distributed {
-                    w_valve: pressures[i],
-                    line: Box::new(
-                        DistributedLine::new(&self.line_params, pressures[i] + self.atmospheric_pa, volumes[i])
-                            .expect("line parameters were validated with the rig"),
-                    ),
-                },
+            line: match self.line_model {
+                LineModel::Foptd => ChannelLine::Foptd(FoptdLine::steady(pressures[i], capacity)),
+                LineModel::Distributed => ChannelLine::Distributed(
+                    DistributedChannel::steady(&self.line_params, pressures[i], self.atmospheric_pa, volumes[i])
+                        .expect("line parameters were validated with the rig"),
+                ),
             },
         };
         PlantState {
@@ -236,10 +180,7 @@ impl Plant {
     /// Chamber pressure of one channel, gauge [Pa].
     #[inline]
     pub fn chamber_pressure(&self, ch: &Channel) -> f64 {
-        match &ch.dynamics {
-            ChannelDynamics::Foptd { delay, lags } => self.cascade.output(delay.current, lags),
-            ChannelDynamics::Distributed { line, .. } => line.chamber_pressure_abs_pa() - self.atmospheric_pa,
-        }
+        ch.line.chamber_pressure(&self.lines)
     }
 
     /// Chamber pressures (P1, P2), gauge [Pa].
@@ -251,24 +192,34 @@ impl Plant {
     /// Valve outlet pressure of one channel (foptd: the delayed equivalent), gauge [Pa].
     #[inline]
     pub fn valve_pressure(&self, ch: &Channel) -> f64 {
-        match &ch.dynamics {
-            ChannelDynamics::Foptd { delay, lags } => self.cascade.valve_output(delay.current, lags),
-            ChannelDynamics::Distributed { w_valve, .. } => self.cascade.valve.output(ch.command_pa, *w_valve),
-        }
+        ch.line.valve_pressure(&self.lines, ch.command_pa)
     }
 
     /// Applies new valve commands (gauge pressures as the valves see them) at
-    /// the current time; they reach the cascades after the line delay.
-    pub fn set_commands(&self, s: &mut PlantState, p1_pa: f64, p2_pa: f64) {
-        let t_eff = s.t_s + self.delay_s;
-        for (ch, p) in s.channels.iter_mut().zip([p1_pa, p2_pa]) {
+    /// the current time; they reach the cascades after the line delay. Error
+    /// (a fault, nothing applied to that line) if the line's queue of pending
+    /// changes is full: more distinct command times within one delay than it
+    /// was sized for (one per control period).
+    pub fn set_commands(&self, s: &mut PlantState, p1_pa: f64, p2_pa: f64) -> Result<()> {
+        let t_s = s.t_s;
+        for (i, (ch, p)) in s.channels.iter_mut().zip([p1_pa, p2_pa]).enumerate() {
             if p != ch.command_pa {
-                ch.command_pa = p;
-                if let ChannelDynamics::Foptd { delay, .. } = &mut ch.dynamics {
-                    delay.push(t_eff, p);
+                {
+                    ch.line.command(&self.lines, t_s, p).map_err(|full| {
+                        crate::error::Error::Fault(format!(
+                            "line {}: {} pending command changes within the line delay of {} s at t = {} s; \
+                             allowed: at most one per control period (the plant was commanded faster than control.rate_hz)",
+                            i + 1,
+                            full.capacity,
+                            self.delay_s,
+                            t_s
+                        ))
+                    })?;
                 }
+                ch.command_pa = p;
             }
         }
+        Ok(())
     }
 
     /// Net force on the piston other than friction, along +x [N].
@@ -284,34 +235,9 @@ impl Plant {
         let force = self.applied_force(s);
         let t0 = s.t_s;
         let t1 = (s.substep + 1) as f64 * h;
-        // Tolerance so that a change due exactly at t1 is not left for a
-        // zero-length interval in the next substep.
-        let tol = 1e-9 * h;
-        let (x, v) = (s.piston.x_m, s.piston.v_m_s);
+        let (volumes, rates) = self.chamber_volumes(s.piston.x_m, s.piston.v_m_s);
         for (i, ch) in s.channels.iter_mut().enumerate() {
-            match &mut ch.dynamics {
-                ChannelDynamics::Foptd { delay, lags } if delay.next_before(t1 + tol).is_none() => {
-                    // the common case: no command change reaches the lags in this substep
-                    self.cascade.advance_with(delay.current, lags, h, self.substep_decay);
-                }
-                ChannelDynamics::Foptd { delay, lags } => {
-                    let mut t = t0;
-                    while let Some((te, value)) = delay.next_before(t1 + tol) {
-                        let te = te.max(t);
-                        self.cascade.advance(delay.current, lags, te - t);
-                        t = te;
-                        delay.current = value;
-                        delay.pop();
-                    }
-                    self.cascade.advance(delay.current, lags, t1 - t);
-                }
-                ChannelDynamics::Distributed { w_valve, line } => {
-                    let (volumes, rates) = self.chamber_volumes(x, v);
-                    let inlet = self.cascade.valve.output(ch.command_pa, *w_valve) + self.atmospheric_pa;
-                    line.step(h, inlet, volumes[i], rates[i]);
-                    advance_lead_lag(&self.cascade.valve, ch.command_pa, w_valve, h);
-                }
-            }
+            ch.line.step(&self.lines, ch.command_pa, t0, t1, h, true, volumes[i], rates[i]);
         }
         piston_step(self, &mut s.piston, force, h);
         s.substep += 1;
@@ -336,18 +262,12 @@ impl Plant {
 pub fn piston_step(p: &Plant, s: &mut PistonState, force: f64, h: f64) {
     let factor = p.friction_factor(s.x_m);
     let v = s.v_m_s;
-    let friction = if v.abs() < p.stick_velocity_m_s {
-        let static_n = factor * p.friction.static_level();
-        if force.abs() <= static_n {
-            // stuck: friction holds the applied force
-            s.v_m_s = 0.0;
-            s.friction_n = -force;
-            clamp_to_stops(p, s);
-            return;
-        }
-        -force.signum() * factor * p.friction.sliding_magnitude(v.abs())
-    } else {
-        -v.signum() * factor * p.friction.sliding_magnitude(v.abs())
+    let Some(friction) = p.friction.karnopp(v, force, factor, p.stick_velocity_m_s) else {
+        // stuck: friction holds the applied force
+        s.v_m_s = 0.0;
+        s.friction_n = -force;
+        clamp_to_stops(p, s);
+        return;
     };
     let mut v_new = v + (force + friction) / p.mass_kg * h;
     // A velocity sign change within one substep ends at rest: friction alone
@@ -376,3 +296,118 @@ fn clamp_to_stops(p: &Plant, s: &mut PistonState) {
         }
     }
 }
+
+/// The moving load.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Piston {
+    /// moving mass: piston-rod, slider, force sensor, encoder head, needle [kg]
+    pub mass_kg: f64,
+    /// position at t = 0, measured from the retracted end stop [m]
+    #[serde(default)]
+    pub initial_position_m: f64,
+}
+
+
+/// The double-acting single-rod cylinder.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Cylinder {
+    /// cap-side piston area A1: chamber 1 pushes towards +x [m²]
+    pub cap_area_m2: f64,
+    /// rod-side annulus area A2 = A1 − Ar: chamber 2 pushes towards −x [m²]
+    pub rod_side_area_m2: f64,
+    /// stroke: end stops at 0 and here [m]
+    pub stroke_m: f64,
+    /// cap-side volume at x = 0, ports included [m³]
+    pub cap_dead_volume_m3: f64,
+    /// rod-side volume at x = stroke, ports included [m³]
+    pub rod_dead_volume_m3: f64,
+}
+
+
+/// Whether a pressure is measured against vacuum or the atmosphere.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PressureReference {
+    Gauge,
+    Absolute,
+}
+
+
+/// The operating point of both chambers.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Supply {
+    /// nominal chamber pressure: P1 = Pn + u, P2 = Pn − u [Pa]
+    pub nominal_pa: f64,
+    /// reference of `nominal_pa`
+    pub pressure_reference: PressureReference,
+    /// ambient pressure [Pa]
+    pub atmospheric_pa: f64,
+}
+
+
+/// The proportional pressure valves, eq. (1): (g s + p)/(s + p).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Valve {
+    /// pole p of the valve model [rad/s]
+    pub pole_rad_s: f64,
+    /// high-frequency gain g of the valve model (DC gain is 1) [-]
+    pub hf_gain: f64,
+    /// command voltage at which the valve outputs `max_pressure_pa` [V]
+    pub full_scale_v: f64,
+    /// valve outlet pressure at full-scale command, gauge; 0 V gives 0 Pa gauge [Pa]
+    pub max_pressure_pa: f64,
+}
+
+impl Piston {
+    /// Checks every value of the section; the first violation names its key.
+    pub fn validate(&self) -> Result<()> {
+        check_span("piston.mass_kg", self.mass_kg, 1e3)?;
+        Ok(())
+    }
+}
+
+impl Cylinder {
+    /// Checks every value of the section; the first violation names its key.
+    pub fn validate(&self) -> Result<()> {
+        let c = self;
+        check_span("cylinder.cap_area_m2", c.cap_area_m2, 1.0)?;
+        check_span("cylinder.rod_side_area_m2", c.rod_side_area_m2, 1.0)?;
+        if c.rod_side_area_m2 >= c.cap_area_m2 {
+            return Err(Error::input(
+                "cylinder.rod_side_area_m2",
+                c.rod_side_area_m2,
+                format!("less than cylinder.cap_area_m2 = {} (the rod takes the difference)", c.cap_area_m2),
+            ));
+        }
+        check_span("cylinder.stroke_m", c.stroke_m, 10.0)?;
+        check_range("cylinder.cap_dead_volume_m3", c.cap_dead_volume_m3, 0.0, 1.0)?;
+        check_range("cylinder.rod_dead_volume_m3", c.rod_dead_volume_m3, 0.0, 1.0)?;
+        Ok(())
+    }
+}
+
+impl Supply {
+    /// Checks every value of the section; the first violation names its key.
+    pub fn validate(&self) -> Result<()> {
+        check_span("supply.atmospheric_pa", self.atmospheric_pa, 2e5)?;
+        check_span("supply.nominal_pa", self.nominal_pa, 1e7)?;
+        Ok(())
+    }
+}
+
+impl Valve {
+    /// Checks every value of the section; the first violation names its key.
+    pub fn validate(&self) -> Result<()> {
+        let v = self;
+        check_span("valve.pole_rad_s", v.pole_rad_s, 1e6)?;
+        check_range("valve.hf_gain", v.hf_gain, 0.0, 1.0)?;
+        check_span("valve.full_scale_v", v.full_scale_v, 1e3)?;
+        check_span("valve.max_pressure_pa", v.max_pressure_pa, 1e7)?;
+        Ok(())
+    }
+}
+

@@ -16,7 +16,19 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{check_positive, check_range, Error, Result};
+use crate::daq::{AnalogOut, CommandPath, ValveMap};
+pub use crate::error::check_span;
+use crate::error::{check_range, Error, Result};
+use crate::friction::FrictionLaw;
+use crate::line::{LineConstants};
+use crate::plant::Plant;
+use crate::pressure::{Cascade, LeadLag};
+pub use crate::daq::{Daq, Encoder};
+pub use crate::friction::{interp_clamped, Friction};
+pub use crate::line_distributed::Air;
+pub use crate::plant::{Cylinder, Piston, PressureReference, Supply, Valve};
+pub use crate::line::LineModel;
+pub use crate::parse::{apply_override, deserialize_table};
 
 /// The built-in rig of the paper (Yang, Tan, McMillan, Gullapalli, Desai).
 pub const DESAI2011_TOML: &str = include_str!("../../../rigs/desai2011.toml");
@@ -58,81 +70,18 @@ pub struct Rig {
     /// the needle force sensor (frame hysteresis, noise); none: an ideal sensor
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub force_sensor: Option<crate::needle::ForceSensorParams>,
-    /// backend settings for the real-time runner; opaque to the core
+    /// backend settings for the real-time runner, as written in the file; the
+    /// core validates them at load (`hardware::HardwareSettings`, typed) and
+    /// never acts on them
     #[serde(default)]
     pub hardware: toml::Table,
 }
 
-/// The moving load.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Piston {
-    /// moving mass: piston-rod, slider, force sensor, encoder head, needle [kg]
-    pub mass_kg: f64,
-    /// position at t = 0, measured from the retracted end stop [m]
-    #[serde(default)]
-    pub initial_position_m: f64,
-}
 
-/// The double-acting single-rod cylinder.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Cylinder {
-    /// cap-side piston area A1: chamber 1 pushes towards +x [m²]
-    pub cap_area_m2: f64,
-    /// rod-side annulus area A2 = A1 − Ar: chamber 2 pushes towards −x [m²]
-    pub rod_side_area_m2: f64,
-    /// stroke: end stops at 0 and here [m]
-    pub stroke_m: f64,
-    /// cap-side volume at x = 0, ports included [m³]
-    pub cap_dead_volume_m3: f64,
-    /// rod-side volume at x = stroke, ports included [m³]
-    pub rod_dead_volume_m3: f64,
-}
 
-/// Whether a pressure is measured against vacuum or the atmosphere.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum PressureReference {
-    Gauge,
-    Absolute,
-}
 
-/// The operating point of both chambers.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Supply {
-    /// nominal chamber pressure: P1 = Pn + u, P2 = Pn − u [Pa]
-    pub nominal_pa: f64,
-    /// reference of `nominal_pa`
-    pub pressure_reference: PressureReference,
-    /// ambient pressure [Pa]
-    pub atmospheric_pa: f64,
-}
 
-/// The proportional pressure valves, eq. (1): (g s + p)/(s + p).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Valve {
-    /// pole p of the valve model [rad/s]
-    pub pole_rad_s: f64,
-    /// high-frequency gain g of the valve model (DC gain is 1) [-]
-    pub hf_gain: f64,
-    /// command voltage at which the valve outputs `max_pressure_pa` [V]
-    pub full_scale_v: f64,
-    /// valve outlet pressure at full-scale command, gauge; 0 V gives 0 Pa gauge [Pa]
-    pub max_pressure_pa: f64,
-}
 
-/// Which transmission-line model the plant uses.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum LineModel {
-    /// the paper's eq. (5): first order plus dead time
-    Foptd,
-    /// finite-volume compressible flow with the chambers as terminating volumes
-    Distributed,
-}
 
 /// The two transmission lines (identical).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -156,53 +105,8 @@ pub struct Line {
     pub polytropic_index: f64,
 }
 
-/// Friction, eq. (9), scaled along the stroke; opposes motion.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Friction {
-    /// Coulomb level Fc [N]
-    pub coulomb_n: f64,
-    /// viscous coefficient b [N s/m]
-    pub viscous_n_s_per_m: f64,
-    /// Stribeck excess Fs: static friction is Fc + Fs [N]
-    pub stribeck_n: f64,
-    /// Stribeck velocity vs [m/s]
-    pub stribeck_velocity_m_s: f64,
-    /// Karnopp stick window: below this speed the piston may stick [m/s]
-    pub stick_velocity_m_s: f64,
-    /// positions of the friction map, increasing [m]
-    pub position_m: Vec<f64>,
-    /// friction scale factor at each position, piecewise linear, held beyond the ends [-]
-    pub scale: Vec<f64>,
-}
 
-/// The linear encoder.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Encoder {
-    /// travel per count [m]
-    pub count_m: f64,
-    /// width of the hardware counter, which wraps [bits]
-    pub counter_bits: u32,
-}
 
-/// The data-acquisition card.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Daq {
-    /// analog output resolution [bits]
-    pub ao_bits: u32,
-    /// analog output range, low end [V]
-    pub ao_min_v: f64,
-    /// analog output range, high end [V]
-    pub ao_max_v: f64,
-    /// analog input resolution [bits]
-    pub ai_bits: u32,
-    /// analog input range, low end [V]
-    pub ai_min_v: f64,
-    /// analog input range, high end [V]
-    pub ai_max_v: f64,
-}
 
 /// The controller's sampling.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -220,26 +124,7 @@ pub struct Simulation {
     pub substep_hz: f64,
 }
 
-/// Properties of the working gas.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Air {
-    /// specific gas constant [J/(kg K)]
-    pub gas_constant_j_kg_k: f64,
-    /// ratio of specific heats [-]
-    pub gamma: f64,
-    /// dynamic viscosity [Pa s]
-    pub viscosity_pa_s: f64,
-    /// temperature [K]
-    pub temperature_k: f64,
-    /// Prandtl number, for the distributed line's wall heat transfer [-]
-    #[serde(default = "default_prandtl")]
-    pub prandtl_number: f64,
-}
 
-fn default_prandtl() -> f64 {
-    0.71
-}
 
 impl Rig {
     /// Parses and validates a rig from TOML text, after applying `overrides`
@@ -268,24 +153,15 @@ impl Rig {
 
     /// Checks every value; the first violation is returned, naming its key.
     pub fn validate(&self) -> Result<()> {
-        check_positive("piston.mass_kg", self.piston.mass_kg)?;
+        // Each section checks its own values in its module (`Piston::validate`,
+        // `Friction::validate`, …; upper bounds in docs/rig.md, Limits); what is
+        // left here is the one cross-section check of the rig.
+        self.piston.validate()?;
+        self.cylinder.validate()?;
         let c = &self.cylinder;
-        check_positive("cylinder.cap_area_m2", c.cap_area_m2)?;
-        check_positive("cylinder.rod_side_area_m2", c.rod_side_area_m2)?;
-        if c.rod_side_area_m2 >= c.cap_area_m2 {
-            return Err(Error::input(
-                "cylinder.rod_side_area_m2",
-                c.rod_side_area_m2,
-                format!("less than cylinder.cap_area_m2 = {} (the rod takes the difference)", c.cap_area_m2),
-            ));
-        }
-        check_positive("cylinder.stroke_m", c.stroke_m)?;
-        check_range("cylinder.cap_dead_volume_m3", c.cap_dead_volume_m3, 0.0, 1.0)?;
-        check_range("cylinder.rod_dead_volume_m3", c.rod_dead_volume_m3, 0.0, 1.0)?;
         check_range("piston.initial_position_m", self.piston.initial_position_m, 0.0, c.stroke_m)?;
 
-        check_positive("supply.atmospheric_pa", self.supply.atmospheric_pa)?;
-        check_positive("supply.nominal_pa", self.supply.nominal_pa)?;
+        self.supply.validate()?;
         let pn = self.nominal_gauge_pa();
         if !(pn > 0.0) {
             return Err(Error::input(
@@ -295,10 +171,7 @@ impl Rig {
             ));
         }
         let v = &self.valve;
-        check_positive("valve.pole_rad_s", v.pole_rad_s)?;
-        check_range("valve.hf_gain", v.hf_gain, 0.0, 1.0)?;
-        check_positive("valve.full_scale_v", v.full_scale_v)?;
-        check_positive("valve.max_pressure_pa", v.max_pressure_pa)?;
+        v.validate()?;
         if pn >= v.max_pressure_pa {
             return Err(Error::input(
                 "supply.nominal_pa",
@@ -307,60 +180,20 @@ impl Rig {
             ));
         }
         let l = &self.line;
-        check_positive("line.length_m", l.length_m)?;
-        check_positive("line.inner_diameter_m", l.inner_diameter_m)?;
+        check_range("line.length_m", l.length_m, 1e-3, 1e3)?;
+        check_range("line.inner_diameter_m", l.inner_diameter_m, 1e-4, 0.1)?;
         check_range("line.delay_s", l.delay_s, 0.0, 10.0)?;
-        check_positive("line.pole_rad_s", l.pole_rad_s)?;
+        check_span("line.pole_rad_s", l.pole_rad_s, 1e6)?;
         check_range("line.hf_gain", l.hf_gain, 0.0, 1.0)?;
-        if l.cells < 2 || l.cells > 10_000 {
-            return Err(Error::input("line.cells", l.cells, "an integer from 2 to 10000"));
+        if l.cells < 2 || l.cells > crate::line_distributed::MAX_CELLS {
+            return Err(Error::input("line.cells", l.cells, format!("an integer from 2 to {}", crate::line_distributed::MAX_CELLS)));
         }
         check_range("line.polytropic_index", l.polytropic_index, 1.0, self.air.gamma.max(1.0))?;
 
-        let f = &self.friction;
-        check_range("friction.coulomb_n", f.coulomb_n, 0.0, 1e6)?;
-        check_range("friction.viscous_n_s_per_m", f.viscous_n_s_per_m, 0.0, 1e9)?;
-        check_range("friction.stribeck_n", f.stribeck_n, 0.0, 1e6)?;
-        check_positive("friction.stribeck_velocity_m_s", f.stribeck_velocity_m_s)?;
-        check_positive("friction.stick_velocity_m_s", f.stick_velocity_m_s)?;
-        if f.position_m.is_empty() || f.position_m.len() != f.scale.len() {
-            return Err(Error::input(
-                "friction.scale",
-                format!("{} values", f.scale.len()),
-                format!("one value per entry of friction.position_m ({} entries, at least 1)", f.position_m.len()),
-            ));
-        }
-        for (i, w) in f.position_m.windows(2).enumerate() {
-            if !(w[1] > w[0]) {
-                return Err(Error::input(
-                    format!("friction.position_m[{}]", i + 1),
-                    w[1],
-                    format!("strictly increasing positions (previous is {})", w[0]),
-                ));
-            }
-        }
-        for (i, &p) in f.position_m.iter().enumerate() {
-            check_range(&format!("friction.position_m[{i}]"), p, -1.0, 10.0)?;
-        }
-        for (i, &s) in f.scale.iter().enumerate() {
-            check_range(&format!("friction.scale[{i}]"), s, 0.0, 1e3)?;
-        }
-
-        check_positive("encoder.count_m", self.encoder.count_m)?;
-        if !(8..=64).contains(&self.encoder.counter_bits) {
-            return Err(Error::input("encoder.counter_bits", self.encoder.counter_bits, "an integer from 8 to 64"));
-        }
+        self.friction.validate()?;
+        self.encoder.validate()?;
+        self.daq.validate()?;
         let d = &self.daq;
-        for (key, bits) in [("daq.ao_bits", d.ao_bits), ("daq.ai_bits", d.ai_bits)] {
-            if !(1..=24).contains(&bits) {
-                return Err(Error::input(key, bits, "an integer from 1 to 24"));
-            }
-        }
-        for (lo_key, lo, hi) in [("daq.ao_max_v", d.ao_min_v, d.ao_max_v), ("daq.ai_max_v", d.ai_min_v, d.ai_max_v)] {
-            if !(lo.is_finite() && hi.is_finite() && hi > lo) {
-                return Err(Error::input(lo_key, hi, format!("a finite voltage above the range's low end ({lo} V)")));
-            }
-        }
         if v.full_scale_v > d.ao_max_v || d.ao_min_v > 0.0 {
             return Err(Error::input(
                 "valve.full_scale_v",
@@ -386,24 +219,46 @@ impl Rig {
                 format!("an integer multiple of control.rate_hz = {rate} Hz"),
             ));
         }
-        let a = &self.air;
-        check_positive("air.gas_constant_j_kg_k", a.gas_constant_j_kg_k)?;
-        check_range("air.gamma", a.gamma, 1.0, 2.0)?;
-        check_positive("air.viscosity_pa_s", a.viscosity_pa_s)?;
-        check_positive("air.temperature_k", a.temperature_k)?;
-        check_range("air.prandtl_number", a.prandtl_number, 0.1, 10.0)?;
+        self.air.validate()?;
         if self.line.model == LineModel::Distributed {
             let params = self.distributed_line_params();
             params.validate()?;
             crate::line_distributed::check_time_step(&params, 1.0 / sub, self.valve.max_pressure_pa + self.supply.atmospheric_pa)?;
         }
         if let Some(t) = &self.tissue {
-            t.validate(self)?;
+            t.validate(&self.piston_context())?;
         }
         if let Some(f) = &self.force_sensor {
             f.validate()?;
         }
+        // `[hardware]` too, so that `simulate` rejects what `run` rejects
+        self.hardware_settings()?;
         Ok(())
+    }
+
+    /// What a force model acting on the piston needs to know of it.
+    pub fn piston_context(&self) -> crate::needle::PistonContext {
+        crate::needle::PistonContext {
+            stroke_m: self.cylinder.stroke_m,
+            initial_position_m: self.piston.initial_position_m,
+            mass_kg: self.piston.mass_kg,
+            substep_s: 1.0 / self.simulation.substep_hz,
+        }
+    }
+
+    /// The needle meeting this rig's `[tissue]` phantom, measured by its
+    /// `[force_sensor]` (an ideal sensor when there is none). Error if the rig
+    /// has no `[tissue]`.
+    pub fn needle_insertion(&self, compensate_hysteresis: bool) -> Result<crate::needle::NeedleInsertion> {
+        let params = self.tissue.clone().ok_or_else(|| {
+            Error::input("tissue", "no [tissue] section in the rig", "a rig with a [tissue] section (e.g. desai2011) to simulate needle insertion")
+        })?;
+        crate::needle::NeedleInsertion::new(params, self.force_sensor.as_ref(), &self.piston_context(), compensate_hysteresis)
+    }
+
+    /// The typed, validated `[hardware]` section (defaults for what is not given).
+    pub fn hardware_settings(&self) -> Result<crate::hardware::HardwareSettings> {
+        crate::hardware::HardwareSettings::from_table(&self.hardware, self.cylinder.stroke_m)
     }
 
     /// Nominal chamber pressure, gauge [Pa].
@@ -462,69 +317,93 @@ impl Rig {
 
     /// Friction scale factor at position `x` (piecewise linear, held beyond the ends).
     pub fn friction_scale(&self, x: f64) -> f64 {
-        interp_clamped(&self.friction.position_m, &self.friction.scale, x)
+        self.friction.factor_at(x)
     }
 }
 
-/// Piecewise-linear interpolation of (xs, ys) at x, constant beyond the ends.
-pub fn interp_clamped(xs: &[f64], ys: &[f64], x: f64) -> f64 {
-    let n = xs.len();
-    if x <= xs[0] {
-        return ys[0];
-    }
-    if x >= xs[n - 1] {
-        return ys[n - 1];
-    }
-    // The maps are short (a handful of points): a linear scan is fastest.
-    let mut i = 1;
-    while xs[i] < x {
-        i += 1;
-    }
-    let (x0, x1, y0, y1) = (xs[i - 1], xs[i], ys[i - 1], ys[i]);
-    y0 + (y1 - y0) * (x - x0) / (x1 - x0)
-}
 
-/// Sets `key` (dotted) in `table` to `value` parsed as TOML (or a string).
-pub fn apply_override(table: &mut toml::Table, key: &str, value: &str) -> Result<()> {
-    let parts: Vec<&str> = key.split('.').collect();
-    if key.is_empty() || parts.iter().any(|p| p.is_empty()) {
-        return Err(Error::input("--set", format!("{key}={value}"), "section.key=value, e.g. piston.mass_kg=0.8"));
-    }
-    let parsed: toml::Value = match format!("v = {value}").parse::<toml::Table>() {
-        Ok(mut t) => t.remove("v").expect("just parsed"),
-        Err(_) => toml::Value::String(value.to_string()),
-    };
-    let mut node = table;
-    for (i, part) in parts[..parts.len() - 1].iter().enumerate() {
-        let entry = node.entry(part.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
-        node = match entry {
-            toml::Value::Table(t) => t,
-            _ => {
-                return Err(Error::input(
-                    "--set",
-                    key,
-                    format!("a key inside a table; `{}` is a value, not a table", parts[..=i].join(".")),
-                ))
-            }
+
+// ---- Compiling the rig: the component modules take only their own
+// parameters; the rig builds them (they never see the whole rig). ----
+
+impl Plant {
+    /// Compiles a validated rig into plant constants.
+    pub fn new(rig: &Rig) -> Result<Plant> {
+        rig.validate()?;
+        let substeps = rig.substeps_per_tick();
+        let cascade = Cascade {
+            valve: LeadLag { pole_rad_s: rig.valve.pole_rad_s, hf_gain: rig.valve.hf_gain },
+            line: LeadLag { pole_rad_s: rig.line.pole_rad_s, hf_gain: rig.line.hf_gain },
         };
+        let substep_decay = cascade.decay(1.0 / rig.simulation.substep_hz);
+        Ok(Plant {
+            lines: LineConstants { cascade, delay_s: rig.line.delay_s, substep_decay, atmospheric_pa: rig.supply.atmospheric_pa },
+            substep_decay,
+            mass_kg: rig.piston.mass_kg,
+            cap_area_m2: rig.cylinder.cap_area_m2,
+            rod_side_area_m2: rig.cylinder.rod_side_area_m2,
+            stroke_m: rig.cylinder.stroke_m,
+            nominal_pa: rig.nominal_gauge_pa(),
+            friction: FrictionLaw::from_rig(rig),
+            friction_position_m: rig.friction.position_m.clone(),
+            friction_scale: rig.friction.scale.clone(),
+            stick_velocity_m_s: rig.friction.stick_velocity_m_s,
+            cascade,
+            delay_s: rig.line.delay_s,
+            dt_s: 1.0 / rig.simulation.substep_hz,
+            substeps,
+            period_s: 1.0 / rig.control.rate_hz,
+            count_m: rig.encoder.count_m,
+            command_path: CommandPath::from_rig(rig),
+            initial_position_m: rig.piston.initial_position_m,
+            balanced_pa: rig.balanced_pressures_pa(),
+            line_model: rig.line.model,
+            line_params: rig.distributed_line_params(),
+            atmospheric_pa: rig.supply.atmospheric_pa,
+            cap_dead_volume_m3: rig.cylinder.cap_dead_volume_m3,
+            rod_dead_volume_m3: rig.cylinder.rod_dead_volume_m3,
+        })
     }
-    node.insert(parts[parts.len() - 1].to_string(), parsed);
-    Ok(())
 }
 
-/// Deserializes a TOML table into `T`, reporting the dotted path of any error.
-pub fn deserialize_table<T: serde::de::DeserializeOwned>(table: toml::Table, what: &str) -> Result<T> {
-    let value = toml::Value::Table(table);
-    serde_path_to_error::deserialize(value).map_err(|e| {
-        let path = e.path().to_string();
-        let inner = e.into_inner().to_string();
-        let inner = inner.trim();
-        if path == "." || path.is_empty() {
-            Error::Parse(format!("{what}: {inner}"))
-        } else {
-            Error::Parse(format!("{what}: {path}: {inner}"))
+impl FrictionLaw {
+    /// Eq. (9) with the rig's `[friction]` coefficients.
+    pub fn from_rig(rig: &Rig) -> Self {
+        let f = &rig.friction;
+        FrictionLaw {
+            coulomb_n: f.coulomb_n,
+            viscous_n_s_per_m: f.viscous_n_s_per_m,
+            stribeck_n: f.stribeck_n,
+            stribeck_velocity_m_s: f.stribeck_velocity_m_s,
         }
-    })
+    }
+}
+
+impl AnalogOut {
+    /// The card's analog outputs as described by the rig.
+    pub fn from_rig(rig: &Rig) -> Self {
+        let max_code = (1u64 << rig.daq.ao_bits) as f64;
+        AnalogOut {
+            min_v: rig.daq.ao_min_v,
+            max_v: rig.daq.ao_max_v,
+            lsb_v: (rig.daq.ao_max_v - rig.daq.ao_min_v) / max_code,
+            max_code: (1u32 << rig.daq.ao_bits) - 1,
+        }
+    }
+}
+
+impl ValveMap {
+    /// The rig's valve command map (`valve.full_scale_v`, `valve.max_pressure_pa`).
+    pub fn from_rig(rig: &Rig) -> Self {
+        ValveMap { full_scale_v: rig.valve.full_scale_v, max_pressure_pa: rig.valve.max_pressure_pa }
+    }
+}
+
+impl CommandPath {
+    /// The rig's valve range and DAQ analog output.
+    pub fn from_rig(rig: &Rig) -> Self {
+        CommandPath { valve: ValveMap::from_rig(rig), ao: AnalogOut::from_rig(rig) }
+    }
 }
 
 #[cfg(test)]

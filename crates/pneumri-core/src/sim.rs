@@ -1,23 +1,6 @@
-//! The fixed-step closed-loop simulator.
-//!
-//! Stage order of control tick k (t_k = k·T, T the control period, h the
-//! substep, n = T/h substeps per tick):
-//!
-//! ```text
-//! for k in 0..K:                                  K = floor(end_s / T) + 1 ticks
-//!     x_meas  = counts(x(t_k)) · count_m          encoder sample at t_k
-//!     x_d     = profile.setpoint_at(t_k)
-//!     F_meas  = sensor reading of the external force at t_k (NaN when there is none);
-//!               the force itself is the one evaluated at the end of the last substep
-//!     u_k     = controller.update(t_k, x_d, x_meas, F_meas)
-//!     P1c,P2c = DAQ(Pn + u_k), DAQ(Pn − u_k)      valve range, 14-bit output code
-//!     record sample k (everything at t_k, and the command just computed)
-//!     plant.set_commands(P1c, P2c)                held (ZOH) until t_{k+1};
-//!                                                 reaches the lags at t_k + τ (foptd)
-//!     repeat n times: plant.step()                piston force from pressures at the
-//!                                                 substep's start; pressures advance
-//!                                                 exactly; piston integrates
-//! ```
+//! The fixed-step closed-loop simulator: the tick of `step` (sense, control,
+//! actuate, advance; the stage order is written down there) on a simulated
+//! clock, t_k = k·T, K = floor(end_s / T) + 1 ticks.
 //!
 //! Nothing here reads a clock or a random number: the same inputs give the same
 //! trace bit for bit. `simulate_batch` runs independent simulations on all
@@ -31,6 +14,7 @@ use crate::metrics::{run_metrics, RunMetrics};
 use crate::plant::{Plant, PlantState};
 use crate::profile::Profile;
 use crate::rig::Rig;
+use crate::step;
 
 /// One recorded control tick, SI units.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -71,27 +55,8 @@ pub struct Sample {
     pub force_raw_n: f64,
 }
 
-/// Signal names and SI units of `Sample`, in field order. Traces, logs and
-/// plots share these names.
-pub const SIGNALS: &[(&str, &str)] = &[
-    ("t", "s"),
-    ("setpoint", "m"),
-    ("position", "m"),
-    ("position_true", "m"),
-    ("velocity", "m/s"),
-    ("velocity_true", "m/s"),
-    ("command", "Pa"),
-    ("valve1_command", "Pa"),
-    ("valve2_command", "Pa"),
-    ("valve1_volts", "V"),
-    ("valve2_volts", "V"),
-    ("p1", "Pa"),
-    ("p2", "Pa"),
-    ("friction", "N"),
-    ("force_external", "N"),
-    ("force_measured", "N"),
-    ("force_raw", "N"),
-];
+/// Signal names and SI units of `Sample`, in field order (the registry, `signals`).
+pub use crate::signals::SIGNALS;
 
 impl Sample {
     /// A sample with every signal NaN (not measured).
@@ -142,21 +107,7 @@ impl Sample {
     }
 }
 
-/// An external force acting on the piston, with the sensor that measures it.
-pub trait ExternalForce: Send {
-    /// Force along +x at the true position and velocity, at time t [N].
-    fn force(&mut self, t_s: f64, x_m: f64, v_m_s: f64) -> f64;
-    /// The measured force given to the controller (sensor model) [N]; NaN for none.
-    fn measure(&mut self, t_s: f64, true_force_n: f64) -> f64 {
-        let _ = t_s;
-        true_force_n
-    }
-    /// The sensor's reading before any compensation, at the last `measure` [N];
-    /// by default the value `measure` returned.
-    fn raw_reading(&self) -> f64 {
-        f64::NAN
-    }
-}
+pub use crate::external::ExternalForce;
 
 /// The result of one simulation.
 #[derive(Debug, Clone)]
@@ -197,24 +148,19 @@ pub fn simulate_with(
     controller.reset();
     for k in 0..ticks {
         let t = k as f64 * plant.period_s;
-        let sample = tick(&plant, &mut state, controller, profile, &mut external, t);
+        let sample = tick(&plant, &mut state, controller, profile, &mut external, t)?;
         t_all.push(t);
         x_all.push(sample.position_m);
         if record {
             samples.push(sample);
         }
-        for _ in 0..plant.substeps {
-            plant.step(&mut state);
-            if let Some(ext) = external.as_mut() {
-                state.external_force_n = ext.force(state.t_s, state.piston.x_m, state.piston.v_m_s);
-            }
-        }
+        step::advance(&plant, &mut state, external.as_deref_mut());
     }
     let metrics = run_metrics(&t_all, &x_all, &profile.segments());
     Ok(RunResult { samples, metrics, simulated_s: (ticks - 1) as f64 * plant.period_s })
 }
 
-/// One control tick: sample, control, command. Returns the recorded sample.
+/// One control tick: sense, control, actuate. Returns the recorded sample.
 #[inline]
 fn tick(
     plant: &Plant,
@@ -223,44 +169,37 @@ fn tick(
     profile: &Profile,
     external: &mut Option<&mut dyn ExternalForce>,
     t: f64,
-) -> Sample {
-    let counts = plant.encoder_counts(state);
-    let position = counts as f64 * plant.count_m;
+) -> Result<Sample> {
+    let sensed = step::sense(plant, state, external.as_deref_mut());
     let setpoint = profile.setpoint_at(t);
-    let (force_measured, force_raw) = match external.as_mut() {
-        Some(ext) => {
-            let measured = ext.measure(t, state.external_force_n);
-            let raw = ext.raw_reading();
-            (measured, if raw.is_nan() { measured } else { raw })
-        }
-        None => (f64::NAN, f64::NAN),
-    };
-    let m = Measurement { t_s: t, setpoint_m: setpoint, position_m: position, external_force_n: force_measured };
+    let m = Measurement { t_s: t, setpoint_m: setpoint, position_m: sensed.position_m, external_force_n: sensed.force_measured_n };
     let u = controller.update(&m);
-    let (_, v1, p1c) = plant.command_path.realise(plant.nominal_pa + u);
-    let (_, v2, p2c) = plant.command_path.realise(plant.nominal_pa - u);
-    let (p1, p2) = plant.chamber_pressures(state);
+    if !u.is_finite() {
+        // a controller fault (e.g. its observer's command queue overflowed): stop, as the supervisor would
+        return Err(crate::error::Error::Fault(format!("controller output at t = {t} s is {u}; allowed: a finite pressure deviation in Pa")));
+    }
+    let cmd = step::actuate(&plant.command_path, plant.nominal_pa, u);
     let sample = Sample {
         t_s: t,
         setpoint_m: setpoint,
-        position_m: position,
+        position_m: sensed.position_m,
         position_true_m: state.piston.x_m,
         velocity_m_s: controller.velocity_estimate(),
         velocity_true_m_s: state.piston.v_m_s,
         command_pa: u,
-        valve1_command_pa: p1c,
-        valve2_command_pa: p2c,
-        valve1_volts: v1,
-        valve2_volts: v2,
-        p1_pa: p1,
-        p2_pa: p2,
+        valve1_command_pa: cmd.valve_pa[0],
+        valve2_command_pa: cmd.valve_pa[1],
+        valve1_volts: cmd.valve_volts[0],
+        valve2_volts: cmd.valve_volts[1],
+        p1_pa: sensed.chamber_pa[0],
+        p2_pa: sensed.chamber_pa[1],
         friction_n: state.piston.friction_n,
         force_external_n: state.external_force_n,
-        force_measured_n: force_measured,
-        force_raw_n: force_raw,
+        force_measured_n: sensed.force_measured_n,
+        force_raw_n: sensed.force_raw_n,
     };
-    plant.set_commands(state, p1c, p2c);
-    sample
+    plant.set_commands(state, cmd.valve_pa[0], cmd.valve_pa[1])?;
+    Ok(sample)
 }
 
 /// Simulates each (rig, controller) pair over `profile`, in parallel on all cores.
@@ -297,6 +236,8 @@ pub fn simulate_batch_known(
         .collect()
 }
 
+pub use crate::error::{check_sample_count, MAX_RESPONSE_SAMPLES};
+
 /// Which part of the pressure chain a step response is taken of.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Component {
@@ -312,36 +253,19 @@ pub enum Component {
 /// up to `duration_s`, computed with the plant's own integration.
 /// Returns (t, response normalized to the step).
 pub fn step_response(rig: &Rig, component: Component, duration_s: f64, dt_s: f64) -> Result<(Vec<f64>, Vec<f64>)> {
-    use crate::pressure::{Cascade, HeldDelay, LeadLag};
+    use crate::line::{FoptdLine, LineConstants, IDENTITY};
+    use crate::pressure::{Cascade, LeadLag};
     crate::error::check_positive("duration_s", duration_s)?;
     crate::error::check_positive("dt_s", dt_s)?;
-    let identity = LeadLag { pole_rad_s: 1.0, hf_gain: 1.0 };
+    check_sample_count("duration_s", duration_s, dt_s)?;
     let valve = LeadLag { pole_rad_s: rig.valve.pole_rad_s, hf_gain: rig.valve.hf_gain };
     let line = LeadLag { pole_rad_s: rig.line.pole_rad_s, hf_gain: rig.line.hf_gain };
-    let (cascade, delay) = match component {
-        Component::Valve => (Cascade { valve, line: identity }, 0.0),
-        Component::Line => (Cascade { valve: identity, line }, rig.line.delay_s),
+    let (cascade, delay_s) = match component {
+        Component::Valve => (Cascade { valve, line: IDENTITY }, 0.0),
+        Component::Line => (Cascade { valve: IDENTITY, line }, rig.line.delay_s),
         Component::ValveLine => (Cascade { valve, line }, rig.line.delay_s),
     };
-    let n = (duration_s / dt_s).round() as usize + 1;
-    let mut held = HeldDelay::new(2, 0.0);
-    held.push(delay, 1.0);
-    let mut s = Cascade::steady(0.0);
-    let (mut ts, mut ys) = (Vec::with_capacity(n), Vec::with_capacity(n));
-    let mut t_prev = 0.0;
-    for i in 0..n {
-        let t = i as f64 * dt_s;
-        let mut t_cur = t_prev;
-        while let Some((te, v)) = held.next_before(t) {
-            cascade.advance(held.current, &mut s, te - t_cur);
-            t_cur = te;
-            held.current = v;
-            held.pop();
-        }
-        cascade.advance(held.current, &mut s, t - t_cur);
-        t_prev = t;
-        ts.push(t);
-        ys.push(cascade.output(held.current, &s));
-    }
-    Ok((ts, ys))
+    let k = LineConstants { cascade, delay_s, substep_decay: cascade.decay(dt_s), atmospheric_pa: rig.supply.atmospheric_pa };
+    // the foptd line of the plant, from rest, one command step at t = 0
+    crate::line::step_response(&mut FoptdLine::steady(0.0, 2), &k, 0.0, 1.0, 0.0, duration_s, dt_s, 1)
 }

@@ -6,7 +6,6 @@ use pyo3::types::{PyDict, PyList};
 
 use pneumri_core::controller::{Controller, ControllerConfig, Measurement};
 use pneumri_core::metrics::RunMetrics;
-use pneumri_core::needle::NeedleInsertion;
 use pneumri_core::sim::{self, Component, RunResult, SIGNALS};
 use pneumri_core::{Profile, Rig};
 
@@ -136,6 +135,7 @@ impl PyProfile {
         if !(end_s > p.steps.last().map(|s| s.0).unwrap_or(0.0)) {
             return Err(input_error(format!("profile end_s: got {end_s}; allowed: a time after the last step")));
         }
+        Profile::check_duration("profile end_s", end_s).py()?;
         p.end_s = end_s;
         Ok(PyProfile { inner: p })
     }
@@ -298,7 +298,7 @@ fn simulate<'py>(
     tissue: bool,
     compensate_hysteresis: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let mut needle = if tissue { Some(NeedleInsertion::from_rig(&rig.inner, compensate_hysteresis).py()?) } else { None };
+    let mut needle = if tissue { Some(rig.inner.needle_insertion(compensate_hysteresis).py()?) } else { None };
     let result = if let Ok(cfg) = controller.extract::<PyRef<PyControllerConfig>>() {
         let cfg = cfg.inner;
         let (rig, profile) = (&rig.inner, &profile.inner);
@@ -400,5 +400,12 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(simulate_batch_known, m)?)?;
     m.add_function(wrap_pyfunction!(step_response, m)?)?;
     m.add("SIGNALS", SIGNALS.to_vec())?;
+    // (name, unit, hardware channel or "", description) of every signal: the core's registry
+    let table: Vec<(&str, &str, &str, &str)> = pneumri_core::signals::SAMPLE_SIGNALS
+        .iter()
+        .chain(pneumri_core::signals::LOOP_SIGNALS.iter())
+        .map(|s| (s.name, s.unit, s.channel, s.description))
+        .collect();
+    m.add("SIGNAL_TABLE", table)?;
     Ok(())
 }

@@ -79,9 +79,7 @@ impl ValveOutletModel {
     }
 }
 
-/// How much higher than the rig file's the real static friction may be [-]:
-/// the ±40 % of the robustness sweeps (docs/rt.md).
-pub const FRICTION_UNCERTAINTY: f64 = 1.4;
+pub use pneumri_core::hardware::FRICTION_UNCERTAINTY;
 
 /// The thresholds, derived from the rig (docs/rt.md).
 #[derive(Debug, Clone, PartialEq)]
@@ -301,7 +299,7 @@ impl MotionWatch {
         for i in 0..2 {
             if command[i].is_finite() && command[i] != self.commanded[i] {
                 self.commanded[i] = command[i];
-                self.delayed[i].push(t_s + self.delay_s, command[i]);
+                push_or_apply_oldest(&mut self.delayed[i], t_s + self.delay_s, command[i]);
             }
         }
         self.outlet.set(t_s, command);
@@ -394,7 +392,7 @@ impl MotionWatch {
             }
             advance_lead_lag(&line, delay.current, w, t_s - t);
             p[i] = line.output(delay.current, *w);
-            delay.push(t_s + self.delay_s, valve_pa[i]);
+            push_or_apply_oldest(delay, t_s + self.delay_s, valve_pa[i]);
         }
         self.measured_t_s = t_s;
         let ext = if external_force_n.is_finite() { external_force_n } else { 0.0 };
@@ -404,6 +402,18 @@ impl MotionWatch {
     /// A valve whose outlet has not followed its model for at least `min_s`: (index, |error| [Pa]).
     pub fn valve_mismatch(&self, t_s: f64, min_s: f64) -> Option<(usize, f64)> {
         (0..2).find(|&i| self.mismatch_since[i].is_finite() && t_s - self.mismatch_since[i] >= min_s).map(|i| (i, self.valve_error_pa[i]))
+    }
+}
+
+
+/// Queues a delayed command; a full queue (commands faster than one per control
+/// period, which the loop never writes) first applies its oldest change. The
+/// watch only estimates the force, and the capacity covers the line delay at
+/// the control rate, so this never happens on a loop on time.
+fn push_or_apply_oldest(delay: &mut HeldDelay, t_effective: f64, value: f64) {
+    if delay.push(t_effective, value).is_err() {
+        delay.pop();
+        let _ = delay.push(t_effective, value);
     }
 }
 

@@ -6,7 +6,7 @@
 //! once, instead of losing it to a default action or to a handler that is gone
 //! by the time the loop runs. Threads started afterwards inherit the unblocked mask.
 
-use crate::runner::StopSignals;
+use crate::signals::StopSignals;
 
 /// Installs the stop-signal handler (see `StopSignals`) and unblocks SIGINT and
 /// SIGTERM in this thread. The guard restores the previous handlers on drop.

@@ -197,7 +197,7 @@ fn closed_loop_with(name: &str, fault: Injected, at_s: f64, with_valve_readings:
         let p2 = path.realise(plant.nominal_pa - u).2;
         w.commanded(t, [p1, p2]);
         if !(fault == Injected::ValveStuck && t >= at_s) {
-            plant.set_commands(&mut state, p1, p2);
+            plant.set_commands(&mut state, p1, p2).expect("one command per tick fits the line queue");
             monitors.set(t, [p1, p2]);
         }
         for _ in 0..plant.substeps {
