@@ -13,7 +13,14 @@ use std::sync::{Arc, Mutex};
 use foxglove::websocket::{ChannelView, Client, ServerListener};
 use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer, WebSocketServerHandle};
 
-use crate::log::{topics, Topic, SOFTWARE};
+/// The channels to serve, in the order `message` indexes them: (topic, schema
+/// name, JSON schema). The log passes its own (`log::topics()`); the first is the
+/// run record, which a late viewer gets on subscribing. Given by the caller so
+/// that this module does not import the log (which feeds it).
+pub type Channels = [(&'static str, &'static str, String)];
+
+/// Index of the run record's channel.
+const RUN_CHANNEL: usize = 0;
 use crate::RtError;
 
 /// Host when `--live` gives only a port: this machine only (a rig's data is
@@ -90,11 +97,11 @@ pub struct LiveServer {
 impl LiveServer {
     /// Listens on `spec` (`[HOST:]PORT`) before the run starts, so a bad
     /// address or a busy port is an input error, not a fault.
-    pub fn start(spec: &str) -> Result<LiveServer, RtError> {
+    pub fn start(spec: &str, topics: &Channels, server_name: &str) -> Result<LiveServer, RtError> {
         let (host, port) = parse_address(spec)?;
         let context = Context::new();
         let mut channels = Vec::new();
-        for (topic, name, schema) in topics() {
+        for (topic, name, schema) in topics.iter().cloned() {
             let ch = ChannelBuilder::new(topic)
                 .context(&context)
                 .message_encoding("json")
@@ -103,10 +110,10 @@ impl LiveServer {
                 .map_err(|e| RtError::Io(format!("--live: channel {topic}: {e}")))?;
             channels.push(ch);
         }
-        let run = Arc::new(RunReplay { channel: channels[Topic::Run as usize].clone(), record: Mutex::new(None) });
+        let run = Arc::new(RunReplay { channel: channels[RUN_CHANNEL].clone(), record: Mutex::new(None) });
         let handle = WebSocketServer::new()
             .listener(Arc::new(Listener(run.clone())))
-            .name(SOFTWARE)
+            .name(server_name)
             .context(&context)
             .bind(host.clone(), port)
             .message_backlog_size(CLIENT_BACKLOG_MESSAGES)
@@ -132,11 +139,11 @@ impl LiveServer {
     }
 
     /// Publishes one message (dropped when no client subscribes to `topic`).
-    pub fn message(&self, topic: Topic, time_ns: u64, data: &[u8]) {
-        if topic == Topic::Run {
+    pub fn message(&self, channel: usize, time_ns: u64, data: &[u8]) {
+        if channel == RUN_CHANNEL {
             return self.run.send(data, time_ns);
         }
-        self.channels[topic as usize].log_with_meta(data, PartialMetadata { log_time: Some(time_ns) });
+        self.channels[channel].log_with_meta(data, PartialMetadata { log_time: Some(time_ns) });
     }
 
     /// Closes the connections, after a linger that lets the queued messages

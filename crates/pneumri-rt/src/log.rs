@@ -445,7 +445,7 @@ impl Sinks {
 
 fn send(log: &mut Option<McapLog>, live: &Option<crate::live::LiveServer>, log_ok: bool, topic: Topic, t: u64, data: &[u8]) -> Result<(), RtError> {
     if let Some(live) = live {
-        live.message(topic, t, data);
+        live.message(topic as usize, t, data);
     }
     match log.as_mut() {
         Some(l) if log_ok => l.message(topic, t, data),

@@ -188,7 +188,7 @@ pub fn run(mut opts: RunOptions) -> Result<RunReport, RtError> {
     };
     let live = match &opts.live {
         Some(spec) => {
-            let server = crate::live::LiveServer::start(spec)?;
+            let server = crate::live::LiveServer::start(spec, &log::topics(), log::SOFTWARE)?;
             eprintln!("live view: {} (Foxglove: Open connection)", server.url());
             Some(server)
         }

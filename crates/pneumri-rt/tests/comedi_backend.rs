@@ -263,7 +263,12 @@ fn valve_pressure_monitors_read_on_their_analog_inputs() {
             assert!((r.valve_pressure_pa[i] - expect).abs() < 1e-6, "valve {}: code {code}: {} Pa, expected {expect}", i + 1, r.valve_pressure_pa[i]);
         }
     }
-    // one channel is not a pair
-    let e = RtSettings::from_rig(&rig(&[("hardware.comedi.valve_pressure_channels", "[4]")])).unwrap_err();
+    // one channel is not a pair: refused when the rig is loaded
+    let lib = stand_in_path().to_str().unwrap().to_string();
+    let o = vec![
+        ("hardware.comedi.library".to_string(), format!("\"{lib}\"")),
+        ("hardware.comedi.valve_pressure_channels".to_string(), "[4]".to_string()),
+    ];
+    let e = Rig::builtin("desai2011", &o).unwrap().unwrap_err();
     assert!(e.to_string().contains("valve_pressure_channels"), "{e}");
 }

@@ -3,7 +3,7 @@
 //! test_live.py); here: the calendar arithmetic and the `--live` argument.
 
 use pneumri_rt::live::{parse_address, LiveServer, DEFAULT_HOST};
-use pneumri_rt::log::iso8601_utc;
+use pneumri_rt::log::{iso8601_utc, topics, SOFTWARE};
 use pneumri_rt::RtError;
 
 const NS: u64 = 1_000_000_000;
@@ -42,10 +42,10 @@ fn live_address_defaults_to_this_machine_only() {
 
 #[test]
 fn a_busy_port_is_an_input_error_naming_the_flag() {
-    let first = LiveServer::start("127.0.0.1:0").unwrap();
+    let first = LiveServer::start("127.0.0.1:0", &topics(), SOFTWARE).unwrap();
     assert!(first.port() > 0);
     assert_eq!(first.url(), format!("ws://127.0.0.1:{}", first.port()));
-    match LiveServer::start(&format!("127.0.0.1:{}", first.port())) {
+    match LiveServer::start(&format!("127.0.0.1:{}", first.port()), &topics(), SOFTWARE) {
         Err(RtError::Input(m)) => assert!(m.contains("--live: cannot listen on 127.0.0.1:"), "{m}"),
         Err(e) => panic!("{e:?}"),
         Ok(_) => panic!("two servers on one port"),
