@@ -96,12 +96,16 @@ pub const STATE_CHANNELS: [&str; 9] = [
     VALVE2_PRESSURE.channel,
 ];
 
+/// Signals the backends read that are neither in a simulated `Sample` nor in the
+/// loop's tick record (the supervisor uses them; not logged yet).
+pub const HARDWARE_SIGNALS: [Signal; 2] = [VALVE1_PRESSURE, VALVE2_PRESSURE];
+
 /// The hardware command channels a backend writes, in `Commands` order.
 pub const COMMAND_CHANNELS: [&str; 4] = [VALVE1_COMMAND.channel, VALVE2_COMMAND.channel, VALVE1_VOLTS.channel, VALVE2_VOLTS.channel];
 
 /// Every signal by name (sample signals first, then the loop's).
 pub fn by_name(name: &str) -> Option<Signal> {
-    SAMPLE_SIGNALS.iter().chain(LOOP_SIGNALS.iter()).find(|s| s.name == name).copied()
+    SAMPLE_SIGNALS.iter().chain(LOOP_SIGNALS.iter()).chain(HARDWARE_SIGNALS.iter()).find(|s| s.name == name).copied()
 }
 
 #[cfg(test)]
@@ -110,7 +114,7 @@ mod tests {
 
     #[test]
     fn names_and_channels_are_unique() {
-        let all: Vec<Signal> = SAMPLE_SIGNALS.iter().chain(LOOP_SIGNALS.iter()).copied().collect();
+        let all: Vec<Signal> = SAMPLE_SIGNALS.iter().chain(LOOP_SIGNALS.iter()).chain(HARDWARE_SIGNALS.iter()).copied().collect();
         for (i, a) in all.iter().enumerate() {
             for b in &all[i + 1..] {
                 assert_ne!(a.name, b.name);

@@ -114,7 +114,7 @@ fn the_loops_channels_and_tick_fields_come_from_the_core_registry() {
     use pneumri_core::signals;
     // every hardware channel the backends use is a registered signal's channel, with its unit
     for ch in pneumri_rt::hardware::STATE_CHANNELS.iter().chain(pneumri_rt::hardware::COMMAND_CHANNELS) {
-        let s = signals::SAMPLE_SIGNALS.iter().chain(signals::LOOP_SIGNALS.iter()).find(|s| s.channel == *ch);
+        let s = signals::SAMPLE_SIGNALS.iter().chain(signals::LOOP_SIGNALS.iter()).chain(signals::HARDWARE_SIGNALS.iter()).find(|s| s.channel == *ch);
         assert!(s.is_some(), "{ch} is not in the registry");
     }
     assert_eq!(pneumri_rt::log::TICK_FIELDS, signals::LOOP_FIELDS);
