@@ -12,8 +12,8 @@ promises for bad input (docs/outputs.md, docs/limits.md):
 
 Cases run in-process through `pneumri.cli.main(argv)` (fast); the ones that a
 crash of the Rust core could take down (an abort, a panic) run as a
-subprocess.  Cases that need the Rust-side fixes of issue 9 (refactor branch)
-are marked non-strict xfail: they pass once that branch is merged.
+subprocess; so do the cases whose fix is in the Rust core (`core=True`), where
+a regression would be a panic or an abort.
 """
 
 from __future__ import annotations
@@ -30,7 +30,6 @@ import pytest
 
 from pneumri.cli import main
 
-CORE_FIX = "core fix on the refactor branch"
 
 
 # -- the scratch directory ----------------------------------------------------
@@ -233,7 +232,7 @@ class Case:
     argv: list[str]
     #: the message must contain one of these (the flag, field or path)
     names: tuple[str, ...]
-    core: bool = False  # needs the refactor branch's Rust fix
+    core: bool = False  # fixed in the Rust core: run as a subprocess
     subprocess: bool = False  # a crash could take pytest down
     marks: list = field(default_factory=list)
 
@@ -543,11 +542,7 @@ for cmd, argv in FILE_OUTPUT_COMMANDS.items():
 
 
 def _params():
-    out = []
-    for c in CASES:
-        marks = [pytest.mark.xfail(strict=False, reason=CORE_FIX)] if c.core else []
-        out.append(pytest.param(c, id=c.id, marks=marks))
-    return out
+    return [pytest.param(c, id=c.id) for c in CASES]
 
 
 def test_there_are_enough_cases():

@@ -196,7 +196,6 @@ def test_any_toml_profile_parses_or_names_a_field(end, steps, extra):
         assert math.isfinite(prof.end_s) and prof.end_s > 0
 
 
-@pytest.mark.xfail(strict=False, reason="core fix on the refactor branch")
 def test_a_toml_profile_without_steps_is_an_input_error():
     import subprocess
     import sys
