@@ -381,7 +381,7 @@ def cmd_step_response(args) -> int:
     from pneumri import _core
     from pneumri._output import atomic_output_dir, check_output_dir
     from pneumri.errors import InputError
-    from pneumri.line.cli import eq5_note, parse_models, read_measured, ringing_note
+    from pneumri.line.cli import eq5_note, parse_models, read_measured, ringing_note, step_table
     from pneumri.plots import plot_step_responses
     from pneumri.rig import load_rig
 
@@ -414,12 +414,9 @@ def cmd_step_response(args) -> int:
         note.append(eq5_note(rig))
     if "distributed" in models:
         note.append(ringing_note(rig, rig["line.length_m"], max(float(np.max(y)) for m, _l, _t, y in curves if m == "distributed")))
-    t0 = curves[0][2]
-    table = {"t_s": t0, "response": curves[0][3]}
-    for model, _label, t, y in (curves if len(curves) > 1 else []):  # one column per model, on the first's times
-        table[f"response_{model}"] = np.interp(t0, t, y)
+    table = step_table(curves)
     with atomic_output_dir(args.out, args.overwrite) as out:
-        pd.DataFrame(table).to_csv(out / "step.csv", index=False, float_format="%.9g")
+        table.to_csv(out / "step.csv", index=False, float_format="%.9g")
         plot_step_responses([(label, t, y) for _m, label, t, y in curves], out / "step.png",
                             title=f"{args.component} step response, {rig.label}",
                             measured=None if measured is None else (f"measured ({Path(args.measured).name})", *measured),

@@ -99,6 +99,20 @@ def ringing_note(rig, length_m: float, peak: float | None = None) -> str:
             "(valve, fittings, tube compliance are not modelled). See docs/line-model.md.")
 
 
+def step_table(curves):
+    """step.csv: `t_s` and `response` of the first model; with several models also one
+    `response_MODEL` column each, interpolated on the first's times.
+    `curves`: (model, label, t, y) per model."""
+    import numpy as np
+    import pandas as pd
+
+    t0 = curves[0][2]
+    table = {"t_s": t0, "response": curves[0][3]}
+    for model, _label, t, y in (curves if len(curves) > 1 else []):
+        table[f"response_{model}"] = np.interp(t0, t, y)
+    return pd.DataFrame(table)
+
+
 def nominal_abs_pa(rig) -> float:
     """The rig's nominal chamber pressure Pn as an absolute pressure [Pa]."""
     return rig["supply.nominal_pa"] + (rig["supply.atmospheric_pa"] if rig["supply.pressure_reference"] == "gauge" else 0.0)
@@ -182,12 +196,9 @@ def cmd_line_response(args) -> int:
     note = [eq5_note(rig)]
     if any(m in ("distributed", "linear") for m in models):
         note.append(ringing_note(rig, length, max(float(np.max(y)) for m, _l, _t, y in curves if m != "foptd")))
-    t0 = curves[0][2]
-    table = {"t_s": t0, "response": curves[0][3]}
-    for model, _label, t, y in (curves if len(curves) > 1 else []):  # one column per model, on the first's times
-        table[f"response_{model}"] = np.interp(t0, t, y)
+    table = step_table(curves)
     with atomic_output_dir(args.out, args.overwrite) as out:
-        pd.DataFrame(table).to_csv(out / "step.csv", index=False, float_format="%.9g")
+        table.to_csv(out / "step.csv", index=False, float_format="%.9g")
         if freq is not None:
             freq.to_csv(out / "frequency.csv", index=False, float_format="%.9g")
         plot_step_responses([(label, t, y) for _m, label, t, y in curves], out / "step.png",
