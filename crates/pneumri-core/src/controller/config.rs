@@ -131,6 +131,7 @@ pub enum LawParams {
     Smc2(Smc2Params),
     Smc3(Smc3Params),
     Pid(PidParams),
+    Precision(PrecisionParams),
 }
 
 /// A controller description, as in a controller TOML file (`kind = "smc1"`,
@@ -149,6 +150,7 @@ pub const BUILTIN_CONTROLLERS: &[(&str, &str)] = &[
     ("smc2", include_str!("../../../../controllers/smc2.toml")),
     ("smc3", include_str!("../../../../controllers/smc3.toml")),
     ("pid", include_str!("../../../../controllers/pid.toml")),
+    ("precision", include_str!("../../../../controllers/precision.toml")),
 ];
 
 impl ControllerConfig {
@@ -160,7 +162,7 @@ impl ControllerConfig {
         for (k, v) in overrides {
             crate::rig::apply_override(&mut table, k, v)?;
         }
-        let kinds = "one of \"smc1\", \"smc2\", \"smc3\", \"pid\"";
+        let kinds = "one of \"smc1\", \"smc2\", \"smc3\", \"pid\", \"precision\"";
         let kind = match table.remove("kind") {
             Some(toml::Value::String(s)) => s,
             Some(other) => return Err(Error::input("kind", other, kinds)),
@@ -174,6 +176,7 @@ impl ControllerConfig {
             "smc2" => LawParams::Smc2(deserialize_table(own, "controller")?),
             "smc3" => LawParams::Smc3(deserialize_table(own, "controller")?),
             "pid" => LawParams::Pid(deserialize_table(own, "controller")?),
+            "precision" => LawParams::Precision(deserialize_table(own, "controller")?),
             other => return Err(Error::input("kind", format!("\"{other}\""), kinds)),
         };
         let cfg = ControllerConfig { law, estimator: deserialize_table(shared, "controller")? };
@@ -193,6 +196,7 @@ impl ControllerConfig {
             LawParams::Smc2(_) => "smc2",
             LawParams::Smc3(_) => "smc3",
             LawParams::Pid(_) => "pid",
+            LawParams::Precision(_) => "precision",
         }
     }
 
@@ -232,6 +236,7 @@ impl ControllerConfig {
                 check_range("integral_limit_pa", p.integral_limit_pa, 0.0, MAX_COMMAND_PA)?;
                 check_span("output_limit_pa", p.output_limit_pa, MAX_COMMAND_PA)?;
             }
+            LawParams::Precision(p) => p.validate()?,
         }
         self.estimator.validate()
     }
@@ -243,6 +248,7 @@ impl ControllerConfig {
             LawParams::Smc2(p) => toml::Table::try_from(p),
             LawParams::Smc3(p) => toml::Table::try_from(p),
             LawParams::Pid(p) => toml::Table::try_from(p),
+            LawParams::Precision(p) => toml::Table::try_from(p),
         }
         .expect("controller parameters serialize");
         table.extend(toml::Table::try_from(self.estimator).expect("estimator parameters serialize"));
@@ -259,6 +265,7 @@ impl ControllerConfig {
             LawParams::Smc2(p) => Box::new(LawController::new(p, e, k)),
             LawParams::Smc3(p) => Box::new(LawController::new(p, e, k)),
             LawParams::Pid(p) => Box::new(LawController::new(Pid::new(p), e, k)),
+            LawParams::Precision(p) => Box::new(PrecisionController::new(p, e, rig)),
         }
     }
 }

@@ -120,11 +120,13 @@ mod config;
 mod estimator;
 mod laws;
 mod observer;
+mod precision;
 
 pub use config::*;
 pub use estimator::*;
 pub use laws::*;
 pub use observer::*;
+pub use precision::*;
 
 /// sat(y): y clipped to [−1, 1].
 #[inline]

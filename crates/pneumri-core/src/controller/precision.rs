@@ -1,0 +1,273 @@
+//! The `precision` controller: a sliding-mode coarse phase, then force pulses
+//! issued only while the slider is at rest, sized from the friction law and
+//! realised through the exact discrete inverse of the valve and line lags.
+//! Derivation: docs/controllers.md, "precision".
+
+use super::*;
+use crate::friction::Friction;
+
+/// Parameters of the `precision` controller (keys of controllers/precision.toml).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PrecisionParams {
+    /// coarse phase (SMC I): sliding-surface time constant a [s]
+    pub surface_time_constant_s: f64,
+    /// coarse phase: boundary layer ε [m]
+    pub boundary_layer_m: f64,
+    /// coarse phase: amplitude β0 [Pa]
+    pub amplitude_pa: f64,
+    /// length of one force pulse Tp [s]
+    pub pulse_duration_s: f64,
+    /// breakaway scale assumed before anything is learned (errs low: the first pulse undershoots) [-]
+    pub initial_friction_scale: f64,
+    /// a pulse that did not break away raises the breakaway bound by this fraction [-]
+    pub friction_step: f64,
+    /// at rest farther than this from the target: back to the coarse law [m]
+    pub fine_band_m: f64,
+}
+
+impl PrecisionParams {
+    pub(super) fn validate(&self) -> Result<()> {
+        check_span("surface_time_constant_s", self.surface_time_constant_s, MAX_TIME_CONSTANT_S)?;
+        check_span("boundary_layer_m", self.boundary_layer_m, MAX_BOUNDARY_LAYER_M)?;
+        check_span("amplitude_pa", self.amplitude_pa, MAX_COMMAND_PA)?;
+        check_range("pulse_duration_s", self.pulse_duration_s, 0.001, 1.0)?;
+        check_range("initial_friction_scale", self.initial_friction_scale, 0.1, 10.0)?;
+        check_range("friction_step", self.friction_step, 0.001, 1.0)?;
+        check_span("fine_band_m", self.fine_band_m, MAX_BOUNDARY_LAYER_M)?;
+        Ok(())
+    }
+}
+
+/// Exact zero-order-hold discretisation of the valve (eq. 1) and line (eq. 5)
+/// lead-lags in series, without the delay: Y(z)/U(z) = (n0 + n1 q + n2 q²) /
+/// (1 + d1 q + d2 q²), q = z⁻¹. Y is the chamber pressure deviation one line
+/// delay after the command U.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LagModel {
+    pub n: [f64; 3],
+    pub d: [f64; 2],
+}
+
+impl LagModel {
+    /// From the unit-step response 1 + c1 e^(−p1 t) + c2 e^(−p2 t) sampled at T:
+    /// G(z) = (1 − q) Z{step}. Requires p1 ≠ p2.
+    pub fn new(cascade: &Cascade, period_s: f64) -> Self {
+        let (b1, p1) = (cascade.valve.hf_gain, cascade.valve.pole_rad_s);
+        let (b2, p2) = (cascade.line.hf_gain, cascade.line.pole_rad_s);
+        let h = |s: f64| (b1 * s + p1) * (b2 * s + p2);
+        let c1 = h(-p1) / (-p1 * (p2 - p1));
+        let c2 = h(-p2) / (-p2 * (p1 - p2));
+        let (a1, a2) = ((-p1 * period_s).exp(), (-p2 * period_s).exp());
+        LagModel {
+            n: [1.0 + c1 + c2, -(a1 + a2) - c1 * (1.0 + a2) - c2 * (1.0 + a1), a1 * a2 + c1 * a2 + c2 * a1],
+            d: [-(a1 + a2), a1 * a2],
+        }
+    }
+
+    /// The zeros of G(z) (roots of n0 z² + n1 z + n2), as (re, im) pairs.
+    pub fn zeros(&self) -> [(f64, f64); 2] {
+        let [a, b, c] = self.n;
+        let disc = b * b - 4.0 * a * c;
+        if disc >= 0.0 {
+            let r = disc.sqrt();
+            [((-b + r) / (2.0 * a), 0.0), ((-b - r) / (2.0 * a), 0.0)]
+        } else {
+            let r = (-disc).sqrt() / (2.0 * a);
+            [(-b / (2.0 * a), r), (-b / (2.0 * a), -r)]
+        }
+    }
+}
+
+const COARSE: u8 = 0;
+const HOLD: u8 = 1;
+const PULSE: u8 = 2;
+
+/// The `precision` controller (see the module doc and docs/controllers.md).
+#[derive(Debug, Clone)]
+pub struct PrecisionController {
+    pub params: PrecisionParams,
+    pub plant: PlantKnowledge,
+    pub velocity: VelocityEstimator,
+    pub force_feedforward: bool,
+    /// the rig's friction (eq. 9 and its position map), for the breakaway level
+    pub friction: Friction,
+    /// encoder travel per count [m]
+    pub count_m: f64,
+    pub lags: LagModel,
+    pulse_ticks: u64,
+    delay_ticks: u64,
+    rest_ticks: u64,
+    // state
+    ticks: u64,
+    last_count: i64,
+    last_change_tick: u64,
+    setpoint_m: f64,
+    phase: u8,
+    /// learned breakaway scale over the rig file's map [-]
+    pub friction_scale: f64,
+    pulse_force_n: f64,
+    pulse_direction: f64,
+    pulse_start_count: i64,
+    pulse_end_tick: u64,
+    pulse_evaluate_tick: u64,
+    /// the last two commands and modelled chamber pressures (one delay later) [Pa]
+    u_past: [f64; 2],
+    y_past: [f64; 2],
+    started: bool,
+}
+
+impl PrecisionController {
+    pub fn new(params: PrecisionParams, estimator: EstimatorParams, rig: &Rig) -> Self {
+        let plant = PlantKnowledge::from_rig(rig);
+        let t = plant.period_s;
+        PrecisionController {
+            params,
+            velocity: estimator.estimator(&plant),
+            force_feedforward: estimator.force_feedforward,
+            friction: rig.friction.clone(),
+            count_m: rig.encoder.count_m,
+            lags: LagModel::new(&plant.cascade, t),
+            pulse_ticks: ((params.pulse_duration_s / t).round() as u64).max(1),
+            delay_ticks: (plant.line_delay_s / t).ceil() as u64,
+            rest_ticks: ((estimator.rest_detect_s / t).round() as u64).max(1),
+            plant,
+            ticks: 0,
+            last_count: 0,
+            last_change_tick: 0,
+            setpoint_m: f64::NAN,
+            phase: COARSE,
+            friction_scale: params.initial_friction_scale,
+            pulse_force_n: 0.0,
+            pulse_direction: 0.0,
+            pulse_start_count: 0,
+            pulse_end_tick: 0,
+            pulse_evaluate_tick: 0,
+            u_past: [0.0; 2],
+            y_past: [0.0; 2],
+            started: false,
+        }
+    }
+
+    /// The rig file's breakaway force at x, Fc + Fs times the position map [N].
+    #[inline]
+    fn nominal_breakaway_n(&self, x_m: f64) -> f64 {
+        (self.friction.coulomb_n + self.friction.stribeck_n) * self.friction.factor_at(x_m)
+    }
+
+    /// The pulse force that moves a slider of breakaway Fs by `d`: after
+    /// breakaway friction stays near Fs (the Stribeck speed is far above a
+    /// pulse's), so the slider accelerates at (F − Fs)/M for Tp and then
+    /// decelerates at Fs/M: d = (F − Fs) F Tp² / (2 M Fs).
+    #[inline]
+    fn pulse_force_n(&self, breakaway_n: f64, d_m: f64) -> f64 {
+        let tp = self.params.pulse_duration_s;
+        let fs = breakaway_n;
+        0.5 * (fs + (fs * fs + 8.0 * self.plant.mass_kg * fs * d_m / (tp * tp)).sqrt())
+    }
+
+    /// The breakaway force implied by a pulse F that moved the slider by D > 0
+    /// (the inverse of `pulse_force_n`): Fs = F / (1 + 2 M D / (F Tp²)).
+    #[inline]
+    fn breakaway_from_move(&self, force_n: f64, d_m: f64) -> f64 {
+        let tp = self.params.pulse_duration_s;
+        force_n / (1.0 + 2.0 * self.plant.mass_kg * d_m / (force_n * tp * tp))
+    }
+}
+
+impl Controller for PrecisionController {
+    fn update(&mut self, m: &Measurement) -> f64 {
+        let v = self.velocity.update_at(m.t_s, m.position_m);
+        let u0 = self.plant.feedforward_pa(m.external_force_n, self.force_feedforward);
+        if !self.started {
+            // the run starts with the chambers balancing the rod force: steady at −u0
+            self.started = true;
+            self.u_past = [-u0; 2];
+            self.y_past = [-u0; 2];
+            self.last_count = (m.position_m / self.count_m).round() as i64;
+        }
+        let count = (m.position_m / self.count_m).round() as i64;
+        if count != self.last_count {
+            self.last_count = count;
+            self.last_change_tick = self.ticks;
+        }
+        let at_rest = self.ticks - self.last_change_tick >= self.rest_ticks;
+        if m.setpoint_m != self.setpoint_m {
+            self.setpoint_m = m.setpoint_m;
+            self.phase = COARSE;
+        }
+        // the target is the encoder count nearest the setpoint
+        let error_counts = count - (m.setpoint_m / self.count_m).round() as i64;
+        let error_m = error_counts as f64 * self.count_m;
+        let far = error_m.abs() > self.params.fine_band_m;
+        let area = self.plant.control_area_m2;
+        let p = self.params;
+
+        if self.phase == PULSE && self.ticks >= self.pulse_evaluate_tick && at_rest {
+            // the move is complete: learn the breakaway scale from it
+            let moved_m = (count - self.pulse_start_count) as f64 * self.pulse_direction * self.count_m;
+            let nominal = self.nominal_breakaway_n(m.position_m);
+            self.friction_scale = if moved_m > 0.0 {
+                self.breakaway_from_move(self.pulse_force_n, moved_m) / nominal
+            } else {
+                // no breakaway: Fs > F
+                (self.pulse_force_n / nominal).max(self.friction_scale) * (1.0 + p.friction_step)
+            };
+            self.phase = if far { COARSE } else { HOLD };
+        }
+        if self.phase == HOLD && far {
+            self.phase = COARSE;
+        }
+        if self.phase == COARSE && at_rest && !far {
+            self.phase = HOLD;
+        }
+        if self.phase == HOLD && at_rest && error_counts != 0 {
+            let d = error_m.abs();
+            let breakaway = self.friction_scale * self.nominal_breakaway_n(m.position_m);
+            self.pulse_force_n = self.pulse_force_n(breakaway, d);
+            self.pulse_direction = -(error_counts.signum() as f64);
+            self.pulse_start_count = count;
+            self.pulse_end_tick = self.ticks + self.pulse_ticks;
+            self.pulse_evaluate_tick = self.pulse_end_tick + self.delay_ticks + 1;
+            self.phase = PULSE;
+        }
+
+        let u = if self.phase == COARSE {
+            let s = error_m + p.surface_time_constant_s * v;
+            -p.amplitude_pa * sat(s / p.boundary_layer_m) - u0
+        } else {
+            // net force zero between pulses, the pulse force during one; the
+            // exact inverse of the lags realises this pressure one delay later
+            let force = if self.phase == PULSE && self.ticks < self.pulse_end_tick {
+                self.pulse_direction * self.pulse_force_n
+            } else {
+                0.0
+            };
+            let r = force / area - u0;
+            let (n, d) = (self.lags.n, self.lags.d);
+            (r + d[0] * self.y_past[0] + d[1] * self.y_past[1] - n[1] * self.u_past[0] - n[2] * self.u_past[1]) / n[0]
+        };
+        let (n, d) = (self.lags.n, self.lags.d);
+        let y = n[0] * u + n[1] * self.u_past[0] + n[2] * self.u_past[1] - d[0] * self.y_past[0] - d[1] * self.y_past[1];
+        self.u_past = [u, self.u_past[0]];
+        self.y_past = [y, self.y_past[0]];
+        self.velocity.command(u, m.external_force_n);
+        self.ticks += 1;
+        u
+    }
+
+    fn reset(&mut self) {
+        self.velocity.reset();
+        self.ticks = 0;
+        self.last_count = 0;
+        self.last_change_tick = 0;
+        self.setpoint_m = f64::NAN;
+        self.phase = COARSE;
+        self.friction_scale = self.params.initial_friction_scale;
+        self.started = false;
+    }
+
+    fn velocity_estimate(&self) -> f64 {
+        self.velocity.velocity_m_s
+    }
+}
