@@ -88,7 +88,7 @@ fn the_counter_sees_an_allocation() {
 fn no_builtin_controller_allocates_in_update_and_the_plant_never_allocates_in_its_step() {
     for model in ["foptd", "distributed"] {
         let r = rig(&[("line.model", &format!("\"{model}\""))]);
-        for controller in ["smc1", "smc2", "smc3", "pid"] {
+        for controller in ["smc1", "smc2", "smc3", "pid", "precision"] {
             let (update, advance) = fig6_allocations(&r, controller);
             assert_eq!((update, advance), (0, 0), "{controller} on the {model} line: allocations in (update, advance)");
         }

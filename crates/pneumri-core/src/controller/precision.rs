@@ -79,6 +79,10 @@ impl LagModel {
     }
 }
 
+/// Bounds of the learned breakaway scale [-].
+pub const MIN_FRICTION_SCALE: f64 = 1.0 / 3.0;
+pub const MAX_FRICTION_SCALE: f64 = 3.0;
+
 const COARSE: u8 = 0;
 const HOLD: u8 = 1;
 const PULSE: u8 = 2;
@@ -207,12 +211,14 @@ impl Controller for PrecisionController {
             // the move is complete: learn the breakaway scale from it
             let moved_m = (count - self.pulse_start_count) as f64 * self.pulse_direction * self.count_m;
             let nominal = self.nominal_breakaway_n(m.position_m);
-            self.friction_scale = if moved_m > 0.0 {
+            let learned = if moved_m > 0.0 {
                 self.breakaway_from_move(self.pulse_force_n, moved_m) / nominal
             } else {
                 // no breakaway: Fs > F
                 (self.pulse_force_n / nominal).max(self.friction_scale) * (1.0 + p.friction_step)
             };
+            // a scale beyond [1/3, 3] of the rig file's is a wrong rig or an end stop, not friction
+            self.friction_scale = learned.clamp(MIN_FRICTION_SCALE, MAX_FRICTION_SCALE);
             self.phase = if far { COARSE } else { HOLD };
         }
         if self.phase == HOLD && far {
@@ -228,7 +234,10 @@ impl Controller for PrecisionController {
             self.pulse_direction = -(error_counts.signum() as f64);
             self.pulse_start_count = count;
             self.pulse_end_tick = self.ticks + self.pulse_ticks;
-            self.pulse_evaluate_tick = self.pulse_end_tick + self.delay_ticks + 1;
+            // the pulse reaches the piston one line delay after it is sent; a
+            // line up to twice the rig file's still has it arrive before the
+            // rest check starts (a move judged early would be taken as none)
+            self.pulse_evaluate_tick = self.pulse_end_tick + 2 * self.delay_ticks;
             self.phase = PULSE;
         }
 
