@@ -83,6 +83,7 @@ impl LagModel {
 pub const MIN_FRICTION_SCALE: f64 = 1.0 / 3.0;
 pub const MAX_FRICTION_SCALE: f64 = 3.0;
 
+const HANDOVER: f64 = 1.0;
 const COARSE: u8 = 0;
 const HOLD: u8 = 1;
 const PULSE: u8 = 2;
@@ -224,7 +225,7 @@ impl Controller for PrecisionController {
         if self.phase == HOLD && far {
             self.phase = COARSE;
         }
-        if self.phase == COARSE && at_rest && !far {
+        if self.phase == COARSE && !far && (at_rest || error_m.abs() <= HANDOVER * p.fine_band_m) {
             self.phase = HOLD;
         }
         if self.phase == HOLD && at_rest && error_counts != 0 {
