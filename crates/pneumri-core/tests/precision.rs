@@ -4,6 +4,7 @@
 
 use pneumri_core::controller::LagModel;
 use pneumri_core::plant::Plant;
+use pneumri_core::sim::simulate_batch_known;
 use pneumri_core::sim::RunResult;
 use pneumri_core::{simulate, ControllerConfig, Profile, Rig};
 
@@ -111,4 +112,57 @@ fn a_force_pulse_reaches_the_chamber_one_line_delay_later_as_commanded() {
         let f = realised[k + 13];
         assert!((f - force(k)).abs() < 0.03, "sample {k}: {f} N, wanted {} N", force(k));
     }
+}
+
+/// xorshift64*: a few lines instead of a dependency; uniform in [0, 1).
+struct Uniform(u64);
+impl Uniform {
+    fn next(&mut self) -> f64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        (self.0.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 / (1u64 << 53) as f64
+    }
+    fn between(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.next()
+    }
+}
+
+/// The issue's random rig: mass, line delay (with the line pole scaled as
+/// 1/delay), Coulomb, Stribeck and viscous friction each × U(1 − s, 1 + s),
+/// each friction-map point × U(0.8, 1.2).
+fn random_rig(u: &mut Uniform, spread: f64) -> Rig {
+    let n = rig(&[]);
+    let mut f = || u.between(1.0 - spread, 1.0 + spread);
+    let (mass, delay, coulomb, stribeck, viscous) = (f(), f(), f(), f(), f());
+    let scale: Vec<String> = n.friction.scale.iter().map(|s| format!("{}", s * u.between(0.8, 1.2))).collect();
+    rig(&[
+        ("piston.mass_kg", format!("{}", n.piston.mass_kg * mass)),
+        ("line.delay_s", format!("{}", n.line.delay_s * delay)),
+        ("line.pole_rad_s", format!("{}", n.line.pole_rad_s / delay)),
+        ("friction.coulomb_n", format!("{}", n.friction.coulomb_n * coulomb)),
+        ("friction.stribeck_n", format!("{}", n.friction.stribeck_n * stribeck)),
+        ("friction.viscous_n_s_per_m", format!("{}", n.friction.viscous_n_s_per_m * viscous)),
+        ("friction.scale", format!("[{}]", scale.join(", "))),
+    ])
+}
+
+#[test]
+fn precision_on_thirty_random_rigs_built_for_the_nominal_one_ends_within_counts() {
+    // seed 11 (the issue's number); tuning used none of these rigs
+    let mut u = Uniform(11);
+    let plants: Vec<Rig> = (0..30).map(|_| random_rig(&mut u, 0.4)).collect();
+    let results = simulate_batch_known(&plants, &rig(&[]), &precision(), &Profile::fig6(), false);
+    let mut within_two_counts = 0;
+    for (i, r) in results.iter().enumerate() {
+        let r = r.as_ref().unwrap();
+        let worst = r.metrics.steps.iter().map(|s| s.final_error_m).fold(0.0, f64::max);
+        within_two_counts += (worst <= 2.0 * COUNT_M * 1.001) as usize;
+        assert!(worst <= 50e-6, "rig {i}: {}", describe(r));
+    }
+    assert!(within_two_counts >= 27, "{within_two_counts} of 30 rigs within 2 counts");
+    // Not yet asserted (measured, docs/controllers.md): every rig at rest (28
+    // of 30), p2p <= 3 mm on 27 rigs (the p2p metric still counts the approach
+    // from 1 mm out; the metric fix of issue 11 item 6 is another branch's).
+
 }

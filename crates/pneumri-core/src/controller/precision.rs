@@ -24,6 +24,8 @@ pub struct PrecisionParams {
     pub friction_step: f64,
     /// at rest farther than this from the target: back to the coarse law [m]
     pub fine_band_m: f64,
+    /// the coarse law's approach speed limit: its error is clipped to ±a·v_max [m/s]
+    pub approach_speed_m_s: f64,
 }
 
 impl PrecisionParams {
@@ -35,6 +37,7 @@ impl PrecisionParams {
         check_range("initial_friction_scale", self.initial_friction_scale, 0.1, 10.0)?;
         check_range("friction_step", self.friction_step, 0.001, 1.0)?;
         check_span("fine_band_m", self.fine_band_m, MAX_BOUNDARY_LAYER_M)?;
+        check_span("approach_speed_m_s", self.approach_speed_m_s, MAX_VELOCITY_M_S)?;
         Ok(())
     }
 }
@@ -243,7 +246,10 @@ impl Controller for PrecisionController {
         }
 
         let u = if self.phase == COARSE {
-            let s = error_m + p.surface_time_constant_s * v;
+            // on the surface v = −e/a: clipping e bounds the approach speed, so the
+            // kinetic energy to remove near the target does not grow with the step
+            let reach_m = p.surface_time_constant_s * p.approach_speed_m_s;
+            let s = error_m.clamp(-reach_m, reach_m) + p.surface_time_constant_s * v;
             -p.amplitude_pa * sat(s / p.boundary_layer_m) - u0
         } else {
             // net force zero between pulses, the pulse force during one; the
