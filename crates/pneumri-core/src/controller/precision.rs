@@ -225,7 +225,10 @@ impl Controller for PrecisionController {
             self.friction_scale = learned.clamp(MIN_FRICTION_SCALE, MAX_FRICTION_SCALE);
             self.phase = if far { COARSE } else { HOLD };
         }
-        if self.phase == HOLD && far {
+        if self.phase == HOLD && far && at_rest {
+            // zero net force: friction stops the slider; the coarse law takes
+            // over again only from rest (re-engaging it in motion, a delay
+            // late, is what drives a stick-slip limit cycle)
             self.phase = COARSE;
         }
         if self.phase == COARSE && !far && (at_rest || error_m.abs() <= HANDOVER * p.fine_band_m) {

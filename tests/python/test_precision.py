@@ -1,0 +1,52 @@
+"""The `precision` controller (issue 11) from Python and the command line: a
+built-in like the others, on the virtual rig in real time, and on the stress
+rig once that rig is built in. One encoder count is 12.7 um."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+import pneumri
+from pneumri import _core
+from pneumri.rt.cli import run
+
+COUNT_MM = 12.7e-3
+TOLERANT = ["hardware.safety.safe_hold_s=0.1", "hardware.safety.comm_timeout_s=0.5", "hardware.safety.max_consecutive_overruns=100000"]
+
+
+def test_precision_is_a_builtin_controller_of_the_cli(tmp_path):
+    # a 10 mm step simulated through the CLI, as any other controller
+    prof = tmp_path / "step.toml"
+    prof.write_text("end_s = 3.0\n[[step]]\nt_s = 0.2\nsetpoint_mm = 10.0\n")
+    out = subprocess.run([sys.executable, "-m", "pneumri", "simulate", "--controller", "precision", "--profile", str(prof), "--out", str(tmp_path / "o")],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    m = pneumri.simulate("desai2011", "precision", pneumri.load_profile(str(prof))).metrics().to_dict()
+    assert m["max_final_error_mm"] <= COUNT_MM
+
+
+def test_precision_on_the_virtual_rig_in_real_time_ends_within_two_counts(tmp_path):
+    """`pneumri run --backend virtual`, real time, one 5 s step: final error <= 2
+    counts. Retried once when the machine got in the way (a fault or lost ticks)."""
+    prof = tmp_path / "step.toml"
+    prof.write_text("end_s = 5.0\n[[step]]\nt_s = 0.5\nsetpoint_mm = 10.0\n")
+    rig = pneumri.load_rig("desai2011", TOLERANT)
+    results = []
+    for _ in range(2):
+        r = run(rig, "precision", str(prof), backend="virtual", log=None)
+        results.append(r)
+        if r["fault"] is None and r["ticks"] >= 0.995 * r["expected_ticks"]:
+            break
+    ok = [r for r in results if r["fault"] is None]
+    assert ok, "every attempt faulted: " + "; ".join(r["fault_message"] for r in results)
+    assert ok[-1]["metrics"]["max_final_error_m"] * 1e3 <= 2 * COUNT_MM * 1.001, ok[-1]["metrics"]
+
+
+@pytest.mark.skipif("desai2011-stress" not in _core.Rig.builtin_names(), reason="desai2011-stress is not a built-in rig yet (the stress branch of issue 11 adds it)")
+def test_precision_on_the_stress_rig():
+    m = pneumri.simulate("desai2011-stress", "precision", "fig6").metrics().to_dict()
+    assert m["max_final_error_mm"] <= 0.040, m
+    assert m["all_settled"], m
