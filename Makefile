@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	@echo "==> setting up .venv: Python packages (pip; a minute or two on a fresh clone)"
 	$(PYTHON) -m venv $(VENV)
 	$(PIP) install --quiet --upgrade pip
-	$(PIP) install --progress-bar off "maturin>=1.7,<2" numpy pandas matplotlib scipy tqdm pydicom mcap pyarrow pytest pyigtl hypothesis websockets
+	$(PIP) install --progress-bar off "maturin>=1.7,<2" numpy pandas matplotlib scipy tqdm pydicom mcap pyarrow pytest pyigtl hypothesis websockets "dask[distributed]"
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -43,6 +43,7 @@ bench: build
 	$(PY) bench/bench_pi.py
 	$(PY) bench/bench_rt_jitter.py --seconds 10
 	$(PY) bench/bench_identify.py
+	$(PY) bench/bench_sweep.py
 
 clean:
 	rm -rf $(VENV) target demo

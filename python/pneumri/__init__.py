@@ -26,6 +26,7 @@ __all__ = [
     "load_profile",
     "simulate",
     "simulate_batch",
+    "sweep",
     "Rig",
     "Trace",
     "read_log",
@@ -39,6 +40,7 @@ _LAZY = {
     "load_profile": "pneumri.profiles",
     "simulate": "pneumri.simulation",
     "simulate_batch": "pneumri.simulation",
+    "sweep": "pneumri.sweep",  # the module is callable: pneumri.sweep(controllers, n, seed, spread, ...)
     "Trace": "pneumri.trace",
     "read_log": "pneumri.rt.log",
     "InputError": "pneumri.errors",

@@ -36,8 +36,8 @@ STEP_KPA_MAX = 10_000.0
 #: work of the distributed line, cells x time steps: ~3e7 per second of CPU here, so
 #: 3e8 is ~10 s; the default 40 cells at 10 kHz for 60 s is 2.4e7
 LINE_CELL_STEPS_MAX = 3e8
-#: sweep --random: each case is one full simulation of the profile
-SWEEP_RANDOM_MAX = 1000
+#: sweep --n (--random): each rig is one full simulation per controller; 10^6 rigs is a cluster sweep (docs/sweeps.md)
+SWEEP_RANDOM_MAX = 1_000_000
 SEED_MAX = 2**63 - 1
 #: --fault T_S: plant time of a fault [s]
 FAULT_T_S_MAX = RUN_DURATION_S_MAX

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 from pathlib import Path
@@ -45,9 +46,12 @@ def register(sub) -> None:
     _add_profile_args(p)
     p.add_argument("--controllers", default="smc1,smc2,smc3", help="comma-separated controllers (default smc1,smc2,smc3)")
     p.add_argument("--spread", type=float, default=0.4, help="perturbation range: factors in [1 - spread, 1 + spread] (default 0.4)")
-    p.add_argument("--random", type=int, default=12, help="random interior points besides the nominal rig and the 8 corners (default 12)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random interior points (default: 0)")
-    p.add_argument("--out", required=True, help="output directory (sweep.csv, sweep.md, sweep.png)")
+    p.add_argument("--n", "--random", dest="random", type=int, default=12, help="random rigs besides the nominal rig and the 8 corners (default 12; --random is the old name)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random rigs: rig i's factors depend on (seed, i) only (default: 0)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run the chunks on this Dask scheduler's workers (default: this machine, all cores); see docs/sweeps.md")
+    p.add_argument("--resume", action="store_true", help="continue the interrupted sweep kept in OUT.partial/ (same flags), computing only its missing chunks")
+    p.add_argument("--chunk-rigs", type=int, help="rigs per task (default: about 1 s of work per task)")
+    p.add_argument("--out", required=True, help="output directory (sweep.md, sweep.csv, sweep.parquet, sweep.png)")
     add_overwrite_flag(p)
     p.set_defaults(func=cmd_sweep)
 
@@ -321,53 +325,93 @@ def cmd_compare(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    import pandas as pd
-    from tqdm import tqdm
+    import json as _json
 
     from pneumri._output import atomic_output_dir, check_output_dir
-    from pneumri.controllers import load_controller
+    from pneumri.errors import InputError
+    from pneumri import sweep as sw
+
+    target = check_output_dir(args.out, args.overwrite)
+    _check_profile_flags(args)
+    names = _controller_names(args.controllers)
     from pneumri.profiles import load_profile
     from pneumri.rig import load_rig
-    from pneumri.plots import plot_sweep
-    from pneumri.sweep import run_sweep
+
+    spec = sw.make_spec(names, args.random, args.seed, args.spread, rig=load_rig(args.rig, args.overrides),
+                        profile=load_profile(args.profile, args.hold_s), chunk_rigs=args.chunk_rigs)
+    partial = target.with_name(target.name + sw.PARTIAL_SUFFIX)
+    state = partial / sw.STATE_NAME
+    state_doc = {"format": "pneumri-sweep-partial", "param_hash": spec.param_hash(), "rig": spec.rig_label,
+                 "profile": spec.profile_name, "controllers": [n for n, _ in spec.controllers], "n": spec.n,
+                 "seed": spec.seed, "spread": spec.spread, "chunk_rigs": spec.chunk_rigs, "chunks": spec.chunks}
+    if partial.exists() or partial.is_symlink():
+        try:
+            kept = _json.loads(state.read_text())
+        except (OSError, ValueError):
+            raise InputError(f"--out {args.out}: {partial} exists and is not a sweep in progress; allowed: remove or rename it") from None
+        if not args.resume:
+            raise InputError(f"--out {args.out}: {partial} holds an unfinished sweep ({kept.get('chunks', '?')} chunks); "
+                             "pass --resume with the same flags to continue it, or delete it to start over")
+        if kept.get("param_hash") != spec.param_hash():
+            raise InputError(f"--resume: {partial} was started with other parameters ({ {k: kept.get(k) for k in state_doc if k != 'param_hash'} }); "
+                             "allowed: the same rig, profile, controllers, --n, --seed, --spread and --chunk-rigs")
+    elif args.resume:
+        raise InputError(f"--resume: got no sweep in progress at {partial}; allowed: --resume after an interrupted sweep with the same --out")
+    else:
+        partial.mkdir(parents=True)
+        state.write_text(_json.dumps(state_doc, indent=1) + "\n")
+    def drop_partial_if_empty() -> None:
+        """A sweep that stopped before its first chunk leaves nothing behind."""
+        if not sw.finished_chunks(spec, partial):
+            state.unlink(missing_ok=True)
+            with contextlib.suppress(OSError):
+                partial.rmdir()
+
+    try:
+        table = sw.compute(spec, scheduler=args.scheduler, partial=partial)
+    except KeyboardInterrupt:
+        drop_partial_if_empty()
+        done = len(sw.finished_chunks(spec, partial))
+        print(f"interrupted: {done} of {spec.chunks} chunks kept in {partial}; rerun with --resume to finish")
+        return 130
+    except InputError:
+        drop_partial_if_empty()
+        raise
+    except Exception as exc:  # a fault on the cluster (a task that failed on every try, a lost scheduler)
+        print(f"error: the sweep stopped: {type(exc).__name__}: {exc}; finished chunks are kept in {partial}, rerun with --resume")
+        return 1
+    stats = sw.summary(table)
+    lines = [f"# Robustness sweep on `{spec.rig_label}`, profile `{spec.profile_name}`", "",
+             f"Controllers built for the nominal rig, run on it, on the 8 corners (mass, line delay and friction at 1 ± {spec.spread:g}) "
+             f"and on {spec.n} random rigs (seed {spec.seed}): mass, line delay (pole × 1/delay), Coulomb, Stribeck and viscous friction "
+             f"each × U({1 - spec.spread:g}, {1 + spec.spread:g}), each friction-map point × U({1 - sw.MAP_SPREAD:g}, {1 + sw.MAP_SPREAD:g}). "
+             "Per rig the worst step; over the rigs the median, 90th percentile and worst. Encoder = the measured position, true = the plant's.", "",
+             "| controller | rigs | final error median / p90 / worst [µm] (encoder) | [counts] | true position [µm] | at rest | p2p median / worst [mm] | within ±0.1 mm | time into ±0.1 mm, median [s] |",
+             "|---|---|---|---|---|---|---|---|---|"]
     from pneumri.trace import controller_label
 
-    from pneumri import _checks
+    for st in stats:
+        c = st["count_um"]
+        counts = " / ".join(f"{v / c:.1f}" for v in (st["median_um"], st["p90_um"], st["worst_um"])) if c == c else "-"
+        lines.append(f"| {controller_label(st['controller'])} | {st['rigs']} | {st['median_um']:.1f} / {st['p90_um']:.1f} / {st['worst_um']:.1f} | {counts} "
+                     f"| {st['median_true_um']:.1f} / {st['p90_true_um']:.1f} / {st['worst_true_um']:.1f} | {st['at_rest']}/{st['rigs']} "
+                     f"| {st['median_p2p_mm']:.2f} / {st['worst_p2p_mm']:.2f} | {st['within_0_1mm']}/{st['rigs']} | {st['median_time_into_0_1mm_s']:.2f} |")
+    import pyarrow.parquet as pq
 
-    check_output_dir(args.out, args.overwrite)
-    _check_profile_flags(args)
-    _checks.integer("--random", args.random, 0, _checks.SWEEP_RANDOM_MAX)
-    _checks.integer("--seed", args.seed, 0, _checks.SEED_MAX)
-    names = _controller_names(args.controllers)
-    rig = load_rig(args.rig, args.overrides)
-    profile = load_profile(args.profile, args.hold_s)
-    for n in names:
-        load_controller(n)  # fail on a bad name before any work
-    frames = []
-    for n in tqdm(names, desc="sweeping", unit="controller", disable=None):
-        df = run_sweep(rig, n, profile, args.spread, args.random, args.seed)
-        df.insert(0, "controller", n)
-        frames.append(df)
-    table = pd.concat(frames, ignore_index=True)
-    lines = [f"# Robustness sweep on `{rig.label}`, profile `{profile.name}`, factors in [{1 - args.spread:g}, {1 + args.spread:g}]", "",
-             "The controller is built for the nominal rig; mass, line delay and friction (eq. 9, all terms) are scaled.", "",
-             "| controller | nominal within 1 mm | corners within 1 mm | random within 1 mm | all steps at rest (all cases) |",
-             "|---|---|---|---|---|"]
-    for n, g in table.groupby("controller", sort=False):
-        def frac(kind):
-            sel = g[g["case"] == kind]
-            return f"{int(sel['within_1mm'].sum())}/{len(sel)}" if len(sel) else "-"
-        lines.append(f"| {controller_label(n)} | {frac('nominal')} | {frac('corner')} | {frac('random')} | {int(g['all_settled'].sum())}/{len(g)} |")
     with atomic_output_dir(args.out, args.overwrite) as out:
-        table.to_csv(out / "sweep.csv", index=False, float_format="%.4f")
-        cols = list(table.columns)
+        table.to_csv(out / "sweep.csv", index=False, float_format="%.6g")
+        pq.write_table(sw._table(table.to_dict("records"), {sw.HASH_KEY: spec.param_hash().encode()}), out / "sweep.parquet")
+        cols = ["rig_index", "case", "controller", "final_error_um", "final_error_true_um", "p2p_mm", "at_rest", "time_into_0_1mm_s"]
         rows = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-        rows += ["| " + " | ".join(f"{v:.3f}" if isinstance(v, float) else str(v) for v in r) + " |" for r in table.itertuples(index=False)]
-        (out / "sweep.md").write_text("\n".join(lines + ["", "## Cases", ""] + rows) + "\n")
-        plot_sweep(table, out / "sweep.png",
-                   title=f"{rig.label}, profile {profile.name}: mass, delay, friction × [{1 - args.spread:g}, {1 + args.spread:g}]")
+        rows += ["| " + " | ".join(f"{v:.3f}" if isinstance(v, float) else str(v) for v in r) + " |" for r in table[cols].itertuples(index=False)]
+        (out / "sweep.md").write_text("\n".join(lines + ["", "## Rigs (factors: sweep.csv)", ""] + rows) + "\n")
+        sw.plot_cdf(table, out / "sweep.png", title=f"{spec.rig_label}, {spec.profile_name}: {spec.total_rigs} rigs, ±{spec.spread:g}, seed {spec.seed}")
+    for path in [*(sw.chunk_path(partial, c) for c in range(spec.chunks)), state]:
+        path.unlink(missing_ok=True)
+    with contextlib.suppress(OSError):
+        partial.rmdir()  # only if nothing else is in it
     print("\n".join(lines[4:]))
-    print(f"-> {args.out}/sweep.csv, sweep.md, sweep.png")
+    print(f"-> {args.out}/sweep.md, sweep.csv, sweep.parquet, sweep.png")
     return 0
 
 

@@ -173,41 +173,6 @@ def plot_step_responses(curves: Sequence[tuple[str, np.ndarray, np.ndarray]], pa
     return fig
 
 
-def plot_sweep(table, path=None, *, title: str = "robustness sweep", limit_mm: float = 1.0):
-    """Per controller, the distribution of each perturbed rig's worst final
-    error [mm] (one dot per rig; the nominal rig as a star, the corners as
-    triangles, random interior points as dots), with the 1 mm claim as a line."""
-    plt = _pyplot()
-    from pneumri.trace import controller_label
-
-    names = list(dict.fromkeys(table["controller"]))
-    fig, ax = plt.subplots(figsize=(2.0 + 1.6 * len(names), 4.2))
-    marker = {"nominal": "*", "corner": "^", "random": "o"}
-    ys = [np.array([limit_mm])]
-    rng = np.random.default_rng(0)  # horizontal jitter only, so dots do not hide each other
-    for i, name in enumerate(names):
-        g = table[table["controller"] == name]
-        for kind, sel in g.groupby("case", sort=False):
-            y = sel["max_final_error_mm"].to_numpy(float)
-            x = i + rng.uniform(-0.18, 0.18, len(y)) * (kind != "nominal")
-            ax.plot(x, y, ls="none", marker=marker.get(kind, "o"), ms=9 if kind == "nominal" else 5,
-                    color=f"C{i}", alpha=0.8, label=kind if i == 0 else None)
-            ys.append(y)
-    ax.axhline(limit_mm, color="k", lw=1.0, ls="--", label=f"paper: < {limit_mm:g} mm")
-    _fit_limits(ax, [np.array([-0.5, len(names) - 0.5])], ys)
-    ax.set_xticks(range(len(names)), [controller_label(n) for n in names])
-    ax.set_xlabel("controller (built for the nominal rig)")
-    ax.set_ylabel("worst final error over the steps [mm]")
-    ax.set_title(title, fontsize=10)
-    ax.grid(True, axis="y", alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
-    fig.tight_layout()
-    if path is not None:
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-    return fig
-
-
 def plot_insertion(trace_ff, trace_no_ff, compensated, path=None, *, window=None, title: str = "needle insertion"):
     """A needle insertion (like Fig. 8(f), (h)): (a) the needle force against
     time — true, raw sensor reading and hysteresis-compensated reading; (b)

@@ -218,20 +218,7 @@ def test_line_response_defaults_to_the_rigs_nominal_pressure(cli, tmp_path, save
     assert_every_sample_inside(fig)
 
 
-# --- sweep ---------------------------------------------------------------------------------
-
-def test_sweep_writes_a_figure_of_every_rigs_worst_error(cli, tmp_path, saved_figures):
-    out = tmp_path / "sweep"
-    assert cli("sweep", "--controllers", "smc1,smc2", "--random", "0", "--out", out) == 0
-    fig = saved_figures["sweep.png"]
-    assert_every_sample_inside(fig)
-    ax = fig.axes[0]
-    assert [t.get_text() for t in ax.get_xticklabels()] == ["SMC I", "SMC II"]
-    assert "[mm]" in ax.get_ylabel()
-    table = pd.read_csv(out / "sweep.csv")
-    plotted = np.sort(np.concatenate([line.get_ydata() for line in ax.get_lines() if line.get_linestyle() == "None"]))
-    np.testing.assert_allclose(plotted, np.sort(table["max_final_error_mm"]), atol=1e-4)  # sweep.csv keeps 4 decimals
-    assert (out / "sweep.png").stat().st_size > 10_000
+# --- sweep: the CDF figure, tests/python/test_sweep.py ---------------------------------------
 
 
 # --- claims and messages -------------------------------------------------------------------

@@ -454,7 +454,7 @@ NUMBER_FLAGS = [
     ("compare --out o --controllers smc1", "--hold-s", ["nan", "-inf", "1e12"]),
     ("sweep --out o --controllers smc1", "--hold-s", ["nan", "1e12"]),
     ("sweep --out o --controllers smc1", "--spread", ["nan", "-0.1", "1", "inf"]),
-    ("sweep --out o --controllers smc1", "--random", ["-1", "1001"]),
+    ("sweep --out o --controllers smc1", "--random", ["-1", "1000001"]),
     ("sweep --out o --controllers smc1", "--seed", ["-1", str(2**64)]),
     ("step-response --out o", "--duration-s", ["nan", "inf", "0", "-1", "1e6"]),
     ("step-response --out o", "--dt-s", ["nan", "0", "-1e-4", "1", "1e-7"]),

@@ -276,30 +276,7 @@ def test_compare_cli_writes_table_figure_and_claims(cli, tmp_path, capsys):
     assert (out / "compare.png").stat().st_size > 20_000
 
 
-# --- robustness sweeps --------------------------------------------------------------------
-
-def test_sweep_builds_the_controller_for_the_nominal_rig(cli, tmp_path):
-    from pneumri.sweep import cases, run_sweep
-
-    rig = pneumri.load_rig("desai2011")
-    cs = cases(0.4, 2, seed=3)
-    assert [c.kind for c in cs[:9]] == ["nominal"] + ["corner"] * 8
-    assert {(c.mass, c.delay, c.friction) for c in cs[1:9]} == {(m, d, f) for m in (0.6, 1.4) for d in (0.6, 1.4) for f in (0.6, 1.4)}
-    df = run_sweep(rig, "smc1", "fig6", spread=0.4, random=0)
-    # the nominal case is exactly the plain simulation
-    nominal = pneumri.simulate(rig, "smc1", "fig6").metrics()
-    assert df.loc[0, "max_final_error_mm"] == pytest.approx(nominal.max_final_error_m * 1e3, abs=1e-12)
-    # a corner: the plant is perturbed but the controller still uses nominal knowledge, which differs
-    # from building the controller on the perturbed rig (what simulate_batch does)
-    corner = cs[8]
-    known = pneumri.simulate_batch([pneumri.sweep.perturbed(rig, corner)], "smc1", "fig6")[0]
-    assert df.loc[8, "mass_factor"] == corner.mass
-    assert df.loc[8, "max_final_error_mm"] != pytest.approx(known.max_final_error_m * 1e3, abs=1e-9)
-    out = tmp_path / "sweep"
-    assert cli("sweep", "--controllers", "smc1", "--random", "0", "--out", out) == 0
-    assert "SMC I | 1/1" in (out / "sweep.md").read_text()
-    assert cli("sweep", "--spread", "1.5", "--out", tmp_path / "bad") == 2
-    assert not (tmp_path / "bad").exists()
+# --- robustness sweeps: tests/python/test_sweep.py ---------------------------------------
 
 
 def test_type_stubs_cover_the_compiled_core(repo_root):
