@@ -390,12 +390,19 @@ def cmd_sweep(args) -> int:
              "|---|---|---|---|---|---|---|---|---|"]
     from pneumri.trace import controller_label
 
+    def p2p(st) -> str:
+        worst = f"{st['worst_p2p_mm']:.2f}" if st["never_arrived"] == 0 else f"- ({st['never_arrived']} rigs never within 1 mm)"
+        return f"{st['median_p2p_mm']:.2f} / {worst}"
+
+    def fine(st) -> str:
+        return f"{st['median_time_into_0_1mm_s']:.2f}" if st["within_0_1mm"] else "-"
+
     for st in stats:
         c = st["count_um"]
         counts = " / ".join(f"{v / c:.1f}" for v in (st["median_um"], st["p90_um"], st["worst_um"])) if c == c else "-"
         lines.append(f"| {controller_label(st['controller'])} | {st['rigs']} | {st['median_um']:.1f} / {st['p90_um']:.1f} / {st['worst_um']:.1f} | {counts} "
                      f"| {st['median_true_um']:.1f} / {st['p90_true_um']:.1f} / {st['worst_true_um']:.1f} | {st['at_rest']}/{st['rigs']} "
-                     f"| {st['median_p2p_mm']:.2f} / {st['worst_p2p_mm']:.2f} | {st['within_0_1mm']}/{st['rigs']} | {st['median_time_into_0_1mm_s']:.2f} |")
+                     f"| {p2p(st)} | {st['within_0_1mm']}/{st['rigs']} | {fine(st)} |")
     import pyarrow.parquet as pq
 
     with atomic_output_dir(args.out, args.overwrite) as out:

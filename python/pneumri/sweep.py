@@ -237,7 +237,8 @@ def _run_row(res: dict, count_m: float) -> dict[str, Any]:
 HASH_KEY = b"pneumri.sweep.param_hash"
 CHUNK_KEY = b"pneumri.sweep.chunk"
 STATE_NAME = "sweep.json"  # in the partial directory: the parameters and their hash
-CONNECT_TIMEOUT_S = 5.0    # a scheduler that does not answer within this is an input error
+CONNECT_TIMEOUT_S = 3.0    # a scheduler that does not answer within this is an input error (a LAN answers in ms;
+                           # 3 s leaves room for Python start-up and imports inside the 10 s the CLI promises)
 
 
 def chunk_path(partial: Path, chunk: int) -> Path:
@@ -409,6 +410,7 @@ def summary(df) -> list[dict[str, Any]]:
             "at_rest": int(g["at_rest"].sum()),
             "median_p2p_mm": float(np.nanmedian(g["p2p_mm"])) if g["p2p_mm"].notna().any() else math.nan,
             "worst_p2p_mm": float(g["p2p_mm"].max()) if g["p2p_mm"].notna().all() else math.nan,
+            "never_arrived": int(g["p2p_mm"].isna().sum()),  # rigs with a step that never came within 1 mm
             "within_0_1mm": int(np.isfinite(fine).sum()),
             "median_time_into_0_1mm_s": float(np.median(fine[np.isfinite(fine)])) if np.isfinite(fine).any() else math.nan,
         })
@@ -429,7 +431,11 @@ def plot_cdf(df, path=None, *, title: str = "robustness sweep"):
             frac = np.arange(1, len(y) + 1) / len(y)
             ax.step(y, frac, where="post", color=f"C{i}", ls=ls, label=f"{controller_label(name)} ({what})")
     ax.axvline(100.0, color="k", lw=1.0, ls=":", label="0.1 mm")
-    ax.set_xscale("symlog", linthresh=10.0)
+    counts = df["final_error_counts"].to_numpy(float)
+    count_um = float(np.median(df["final_error_um"].to_numpy(float)[counts > 0] / counts[counts > 0])) if (counts > 0).any() else 12.7
+    ax.axvline(count_um, color="0.5", lw=1.0, ls="-.", label=f"1 encoder count ({count_um:.3g} µm)")
+    ax.set_xscale("symlog", linthresh=count_um)  # linear below one count, where the encoder cannot tell
+    ax.set_xlim(left=0.0)
     ax.set_xlabel("worst final error over the steps [µm]")
     ax.set_ylabel("fraction of rigs")
     ax.set_ylim(0.0, 1.02)
