@@ -391,7 +391,7 @@ def cmd_sweep(args) -> int:
     from pneumri.trace import controller_label
 
     def p2p(st) -> str:
-        worst = f"{st['worst_p2p_mm']:.2f}" if st["never_arrived"] == 0 else f"- ({st['never_arrived']} rigs never within 1 mm)"
+        worst = f"{st['worst_p2p_mm']:.2f}" if st["never_arrived"] == 0 else f"- ({st['never_arrived']} rig{'s' if st['never_arrived'] > 1 else ''} never within 1 mm)"
         return f"{st['median_p2p_mm']:.2f} / {worst}"
 
     def fine(st) -> str:
