@@ -340,7 +340,8 @@ def compute(spec: SweepSpec, *, scheduler: str | None = None, partial: Path | No
             client = connect(scheduler)
             try:
                 tag = spec.param_hash()[:16]
-                futures = {client.submit(run_chunk, spec, c, key=f"pneumri-sweep-{tag}-{c:06d}", retries=2): c for c in todo}
+                shared = client.scatter(spec, broadcast=True)  # the spec once per worker, not once per task
+                futures = {client.submit(run_chunk, shared, c, key=f"pneumri-sweep-{tag}-{c:06d}", retries=2): c for c in todo}
                 for fut in as_completed(futures, loop=client.loop):
                     arrived(futures[fut], fut.result())
                     fut.release()
@@ -352,9 +353,10 @@ def compute(spec: SweepSpec, *, scheduler: str | None = None, partial: Path | No
     return df.reset_index(drop=True)
 
 
-def sweep(controllers: str | Sequence[str] = ("smc1", "smc2", "smc3"), n: int = 12, seed: int = 0, spread: float = 0.4, *,
+def batch(controllers: str | Sequence[str] = ("smc1", "smc2", "smc3"), n: int = 12, seed: int = 0, spread: float = 0.4, *,
           rig="desai2011", profile="fig6", scheduler: str | None = None, chunk_rigs: int | None = None):
-    """Each controller (built for `rig`) on the nominal rig, the 8 corners and `n` random rigs.
+    """Each controller (built for `rig`) on the nominal rig, the 8 corners and `n` random rigs
+    (also callable as ``pneumri.sweep(...)``).
 
     Parameters
     ----------
@@ -450,12 +452,15 @@ def plot_cdf(df, path=None, *, title: str = "robustness sweep"):
 
 
 class _CallableModule(type(os)):
-    """`pneumri.sweep(...)` is the batch API; `pneumri.sweep.draw` etc. stay reachable."""
+    """`pneumri.sweep(...)` is `batch(...)`; `pneumri.sweep.draw` etc. stay reachable."""
 
     def __call__(self, *args, **kwargs):
-        return sweep(*args, **kwargs)
+        return batch(*args, **kwargs)
 
 
 import sys as _sys  # noqa: E402
 
 _sys.modules[__name__].__class__ = _CallableModule
+#: the module itself, callable: `pneumri.sweep` (lazy attribute of the package) and
+#: `from pneumri.sweep import sweep` are one object, `sweep(controllers, n, seed, spread, ...)`
+sweep = _sys.modules[__name__]

@@ -119,6 +119,16 @@ def test_same_seed_same_rows_different_seed_different_rigs(short_profile):
     assert (a.loc[~fixed, "mass_factor"].to_numpy() != c.loc[~fixed, "mass_factor"].to_numpy()).all()
 
 
+def test_pneumri_sweep_is_the_batch_call_and_the_module():
+    import importlib
+    import subprocess
+    import sys
+
+    code = "import pneumri; f = pneumri.sweep; assert callable(f) and f.draw(1, 9, 0.4, 6).kind == 'random'"
+    subprocess.run([sys.executable, "-c", code], check=True)
+    assert pneumri.sweep is importlib.import_module("pneumri.sweep") and callable(pneumri.sweep)
+
+
 def test_bad_batch_inputs_are_input_errors(short_profile):
     with pytest.raises(pneumri.InputError, match="--spread"):
         pneumri.sweep("smc1", 0, 0, 1.5, profile=short_profile)
@@ -130,7 +140,8 @@ def test_bad_batch_inputs_are_input_errors(short_profile):
 
 @pytest.fixture(scope="module")
 def cluster():
-    distributed = pytest.importorskip("distributed")
+    import distributed  # a dependency of pneumri (pyproject.toml): its absence is a failure, not a skip
+
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
                                   silence_logs=40) as c:
         yield c
