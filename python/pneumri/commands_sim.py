@@ -25,6 +25,8 @@ def register(sub) -> None:
     _add_rig_args(p)
     p.add_argument("--controller", default="smc1", help="smc1, smc2, smc3, pid, or a controller TOML file (default: smc1)")
     p.add_argument("--controller-set", dest="controller_overrides", action="append", default=[], metavar="KEY=VALUE", help="override a controller parameter (repeatable)")
+    p.add_argument("--controller-rig", metavar="RIG", help="build the controller for this rig (built-in name or rig TOML file) and run it on --rig: "
+                                                          "how a controller designed for one rig does on another (default: --rig with its --set overrides)")
     _add_profile_args(p)
     p.add_argument("--tissue", choices=["auto", "on", "off"], default="auto", help="the rig's [tissue] phantom in front of the needle: auto = on for --profile insertion (default)")
     p.add_argument("--no-hysteresis-compensation", dest="compensate_hysteresis", action="store_false", help="give the controller the raw force-sensor reading instead of the one compensated with the exact hysteresis inverse (default: compensated)")
@@ -126,13 +128,14 @@ def cmd_simulate(args) -> int:
     rig = load_rig(args.rig, args.overrides)
     profile = load_profile(args.profile, args.hold_s)
     controller = load_controller(args.controller, args.controller_overrides)
+    controller_rig = None if args.controller_rig is None else _load_controller_rig(args.controller_rig)
     tissue = {"auto": None, "on": True, "off": False}[args.tissue]
     with_tissue = tissue_active(profile, tissue)
-    trace = simulate(rig, controller, profile, tissue=with_tissue, compensate_hysteresis=args.compensate_hysteresis)
+    trace = simulate(rig, controller, profile, controller_rig, tissue=with_tissue, compensate_hysteresis=args.compensate_hysteresis)
     extra: dict = {}
     insertion = None
     if with_tissue:
-        insertion = _insertion_runs(rig, controller, profile, trace, args.compensate_hysteresis)
+        insertion = _insertion_runs(rig, controller, profile, trace, args.compensate_hysteresis, controller_rig)
         extra = {"tissue": True, "hysteresis_compensation": args.compensate_hysteresis, **insertion["metrics"]}
     with atomic_output_dir(args.out, args.overwrite) as out:
         doc = _write_run(out, trace, extra)
@@ -156,14 +159,26 @@ def cmd_simulate(args) -> int:
     return 0
 
 
-def _insertion_runs(rig, controller, profile, trace, compensate_hysteresis: bool) -> dict:
+def _load_controller_rig(name: str):
+    """`--controller-rig`: a rig like `--rig`, its errors naming this flag."""
+    from pneumri.errors import InputError
+    from pneumri.rig import load_rig
+
+    try:
+        return load_rig(name)
+    except InputError as e:
+        text = str(e)
+        raise InputError(text.replace("--rig:", "--controller-rig:", 1) if text.startswith("--rig:") else f"--controller-rig {name}: {text}") from None
+
+
+def _insertion_runs(rig, controller, profile, trace, compensate_hysteresis: bool, controller_rig=None) -> dict:
     """The companion run with the opposite force feed-forward setting and the insertion metrics."""
     from pneumri.insertion import compensated_force, insertion_metrics
     from pneumri.simulation import simulate
 
     ff_on = bool(controller.params.get("force_feedforward", True))
     other_cfg = controller.with_overrides({"force_feedforward": not ff_on})
-    other = simulate(rig, other_cfg, profile, tissue=True, compensate_hysteresis=compensate_hysteresis)
+    other = simulate(rig, other_cfg, profile, controller_rig, tissue=True, compensate_hysteresis=compensate_hysteresis)
     ff, no_ff = (trace, other) if ff_on else (other, trace)
     compensated = compensated_force(ff, rig, compensate_hysteresis)
     return {

@@ -37,7 +37,8 @@ def tissue_active(profile: Profile, tissue: bool | None) -> bool:
     return tissue
 
 
-def simulate(rig: Rig | str = "desai2011", controller: Any = "smc1", profile: Profile | str = "fig6", *, tissue: bool | None = None, compensate_hysteresis: bool = True) -> Trace:
+def simulate(rig: Rig | str = "desai2011", controller: Any = "smc1", profile: Profile | str = "fig6", controller_rig: Rig | str | None = None, *, tissue: bool | None = None,
+             compensate_hysteresis: bool = True) -> Trace:
     """Simulate a controller on a rig over a setpoint profile.
 
     Parameters
@@ -53,6 +54,15 @@ def simulate(rig: Rig | str = "desai2011", controller: Any = "smc1", profile: Pr
         called before the run.
     profile
         A `Profile`, ``"fig6"``, ``"insertion"`` or a profile file.
+    controller_rig
+        The rig the controller is built for (its model of the plant: mass,
+        areas, valve and line lags, delay), a `Rig` or a built-in name / rig
+        file; ``None`` (default): `rig`. The plant it runs on is always `rig`,
+        so ``simulate(heavy, "smc1", "fig6", controller_rig="desai2011")`` asks
+        how the controller designed for the nominal rig does on a heavier one.
+        Its ``control.rate_hz`` must be the plant's (the controller runs at the
+        plant's tick); not for Python-object controllers (they are not built
+        for a rig).
     tissue
         Put the rig's ``[tissue]`` phantom in front of the needle: the tissue
         force acts on the piston and the ``[force_sensor]`` model reports it
@@ -87,14 +97,31 @@ def simulate(rig: Rig | str = "desai2011", controller: Any = "smc1", profile: Pr
     rig = rig if isinstance(rig, Rig) else load_rig(rig)
     profile = profile if isinstance(profile, Profile) else load_profile(profile)
     core_controller, name, kind = _controller(controller)
+    design = _controller_rig(controller_rig, rig, kind)
     t0 = time.perf_counter()
     if not isinstance(compensate_hysteresis, bool):
         raise InputError(f"compensate_hysteresis: got {compensate_hysteresis!r}; allowed: True or False")
-    result = _core.simulate(rig._rig, core_controller, profile._profile, tissue_active(profile, tissue), compensate_hysteresis)
+    result = _core.simulate(rig._rig, core_controller, profile._profile, tissue_active(profile, tissue), compensate_hysteresis, None if design is None else design._rig)
     wall = time.perf_counter() - t0
-    metrics = Metrics.from_core(result["metrics"])
+    metrics = Metrics.from_core(result["metrics"], **({} if design is None else {"controller_rig": design.label}))
     return Trace(result["signals"], metrics, controller=name, rig=rig.name, profile=profile, simulated_time_s=result["simulated_s"], wall_time_s=wall,
                  controller_kind=kind, rig_label=rig.label)
+
+
+def _controller_rig(controller_rig: Rig | str | None, plant: Rig, kind: str | None) -> Rig | None:
+    """The rig a controller is built for, checked against the plant it runs on (None: the plant itself)."""
+    if controller_rig is None:
+        return None
+    if kind is None:
+        raise InputError(f"controller_rig: got {controller_rig!r} for a Python controller; allowed: None (a Python object is not built for a rig), "
+                         "or use a built-in name, a controller file or a ControllerConfig")
+    if not (isinstance(controller_rig, (Rig, str)) or hasattr(controller_rig, "__fspath__")):
+        raise InputError(f"controller_rig: got {controller_rig!r}; allowed: None, a Rig, a built-in rig name or a rig file")
+    design = controller_rig if isinstance(controller_rig, Rig) else load_rig(controller_rig)
+    if design["control.rate_hz"] != plant["control.rate_hz"]:
+        raise InputError(f"controller_rig: control.rate_hz is {design['control.rate_hz']:g} Hz, the plant rig's is {plant['control.rate_hz']:g} Hz; "
+                         "allowed: the same control rate (the controller runs at the plant's tick)")
+    return design
 
 
 def simulate_batch(rigs: Sequence[Rig], controllers: ControllerConfig | str | Sequence[ControllerConfig | str], profile: Profile | str = "fig6", *, record: bool = False) -> list[Metrics] | list[Trace]:

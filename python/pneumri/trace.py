@@ -42,6 +42,8 @@ class StepMetrics:
     from_m: float
     to_m: float
     final_error_m: float
+    #: |true position - setpoint| at the end of the step (NaN where the true position is not known)
+    final_error_true_m: float
     overshoot_m: float
     p2p_oscillation_m: float
     settling_time_s: float | None
@@ -68,6 +70,7 @@ class StepMetrics:
             "from_mm": _mm(self.from_m),
             "to_mm": _mm(self.to_m),
             "final_error_mm": _mm(self.final_error_m),
+            "final_error_true_mm": _mm(self.final_error_true_m),
             "overshoot_mm": _mm(self.overshoot_m),
             "p2p_oscillation_mm": _mm(self.p2p_oscillation_m),
             "settling_time_s": self.settling_time_s,
@@ -84,6 +87,8 @@ class Metrics:
     max_final_error_m: float
     max_p2p_oscillation_m: float
     all_settled: bool
+    #: largest final error of the true position (NaN where it is not known)
+    max_final_error_true_m: float = math.nan
     extra: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
@@ -93,6 +98,7 @@ class Metrics:
             max_final_error_m=d["max_final_error_m"],
             max_p2p_oscillation_m=d["max_p2p_oscillation_m"],
             all_settled=d["all_settled"],
+            max_final_error_true_m=d.get("max_final_error_true_m", math.nan),
             extra=dict(extra),
         )
 
@@ -100,6 +106,7 @@ class Metrics:
         """The `metrics.json` form: lengths in mm, the run's identity first."""
         out: dict[str, Any] = dict(self.extra)
         out["max_final_error_mm"] = _mm(self.max_final_error_m)
+        out["max_final_error_true_mm"] = _mm(self.max_final_error_true_m)
         out["max_p2p_oscillation_mm"] = _mm(self.max_p2p_oscillation_m)
         out["all_settled"] = self.all_settled
         out["steps"] = [s.to_dict() for s in self.steps]
@@ -148,6 +155,13 @@ class Trace:
         import pandas as pd
 
         cols = {s.column: self.signals[s.name] * s.scale for s in SIGNALS if s.name in self.signals}
+        # the tracking error of the encoder reading and of the true position: at the
+        # last tick of a step their magnitudes are the step's final_error_mm / final_error_true_mm
+        if "setpoint" in self.signals:
+            if "position" in self.signals:
+                cols["error_mm"] = (self.signals["position"] - self.signals["setpoint"]) * 1e3
+            if "position_true" in self.signals:
+                cols["error_true_mm"] = (self.signals["position_true"] - self.signals["setpoint"]) * 1e3
         return pd.DataFrame(cols)
 
     def to_csv(self, path) -> None:

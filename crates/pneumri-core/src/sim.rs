@@ -145,18 +145,20 @@ pub fn simulate_with(
     let mut samples = Vec::with_capacity(if record { ticks } else { 0 });
     let mut t_all = Vec::with_capacity(ticks);
     let mut x_all = Vec::with_capacity(ticks);
+    let mut x_true_all = Vec::with_capacity(ticks);
     controller.reset();
     for k in 0..ticks {
         let t = k as f64 * plant.period_s;
         let sample = tick(&plant, &mut state, controller, profile, &mut external, t)?;
         t_all.push(t);
         x_all.push(sample.position_m);
+        x_true_all.push(sample.position_true_m);
         if record {
             samples.push(sample);
         }
         step::advance(&plant, &mut state, external.as_deref_mut());
     }
-    let metrics = run_metrics(&t_all, &x_all, &profile.segments());
+    let metrics = run_metrics(&t_all, &x_all, Some(&x_true_all), &profile.segments(), plant.count_m);
     Ok(RunResult { samples, metrics, simulated_s: (ticks - 1) as f64 * plant.period_s })
 }
 

@@ -150,10 +150,13 @@ fn virtual_rig_request(py: Python<'_>, address: &str, kind: u16, arg: u32, a: f6
     Ok((r.counter, r.t_s, r.x_true_m))
 }
 
-/// Metrics of logged samples (t [s], x [m]) against profile segments.
+/// Metrics of logged samples (t [s], x [m]) against profile segments; the
+/// encoder count `count_m` [m] is the p2p's "reached the setpoint" band, and
+/// `x_true` [m] the true position where the log has it.
 #[pyfunction]
-fn rt_metrics<'py>(py: Python<'py>, t: Vec<f64>, x: Vec<f64>, segments: Vec<(f64, f64, f64, f64)>) -> PyResult<Bound<'py, PyDict>> {
-    let m = run_metrics(&t, &x, &segments);
+#[pyo3(signature = (t, x, segments, count_m=0.0, x_true=None))]
+fn rt_metrics<'py>(py: Python<'py>, t: Vec<f64>, x: Vec<f64>, segments: Vec<(f64, f64, f64, f64)>, count_m: f64, x_true: Option<Vec<f64>>) -> PyResult<Bound<'py, PyDict>> {
+    let m = run_metrics(&t, &x, x_true.as_deref(), &segments, count_m);
     metrics_dict(py, &m)
 }
 

@@ -243,6 +243,7 @@ impl Controller for PyController {
 pub(crate) fn metrics_dict<'py>(py: Python<'py>, m: &RunMetrics) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("max_final_error_m", m.max_final_error_m)?;
+    d.set_item("max_final_error_true_m", m.max_final_error_true_m)?;
     d.set_item("max_p2p_oscillation_m", m.max_p2p_oscillation_m)?;
     d.set_item("all_settled", m.all_settled)?;
     let steps = PyList::empty(py);
@@ -252,6 +253,7 @@ pub(crate) fn metrics_dict<'py>(py: Python<'py>, m: &RunMetrics) -> PyResult<Bou
         sd.set_item("from_m", s.from_m)?;
         sd.set_item("to_m", s.to_m)?;
         sd.set_item("final_error_m", s.final_error_m)?;
+        sd.set_item("final_error_true_m", s.final_error_true_m)?;
         sd.set_item("overshoot_m", s.overshoot_m)?;
         sd.set_item("p2p_oscillation_m", s.p2p_oscillation_m)?;
         sd.set_item("settling_time_s", s.settling_time_s)?;
@@ -288,8 +290,11 @@ fn result_dict<'py>(py: Python<'py>, r: &RunResult) -> PyResult<Bound<'py, PyDic
 /// `update(t_s, measurement)`) on `rig` over `profile`; with `tissue`, the
 /// needle meets the rig's phantom and the force sensor reports the force
 /// (compensated with the exact hysteresis inverse when `compensate_hysteresis`).
+/// A ControllerConfig is built for `controller_rig` (default: `rig`), the rig
+/// its model of the plant comes from; it runs on the plant `rig`.
 #[pyfunction]
-#[pyo3(signature = (rig, controller, profile, tissue=false, compensate_hysteresis=true))]
+#[pyo3(signature = (rig, controller, profile, tissue=false, compensate_hysteresis=true, controller_rig=None))]
+#[allow(clippy::too_many_arguments)]
 fn simulate<'py>(
     py: Python<'py>,
     rig: &PyRig,
@@ -297,18 +302,26 @@ fn simulate<'py>(
     profile: &PyProfile,
     tissue: bool,
     compensate_hysteresis: bool,
+    controller_rig: Option<PyRef<'py, PyRig>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let mut needle = if tissue { Some(rig.inner.needle_insertion(compensate_hysteresis).py()?) } else { None };
     let result = if let Ok(cfg) = controller.extract::<PyRef<PyControllerConfig>>() {
         let cfg = cfg.inner;
+        let design = controller_rig.as_ref().map(|r| r.inner.clone()).unwrap_or_else(|| rig.inner.clone());
         let (rig, profile) = (&rig.inner, &profile.inner);
         py.detach(|| {
-            let mut c = cfg.build(rig);
+            let mut c = cfg.build(&design);
             let external = needle.as_mut().map(|n| n as &mut dyn sim::ExternalForce);
             sim::simulate(rig, c.as_mut(), profile, external)
         })
         .py()?
     } else {
+        if controller_rig.is_some() {
+            return Err(input_error(format!(
+                "controller_rig: given for the Python controller {}; allowed: only with a built-in name, a controller file or a ControllerConfig (a Python object is not built for a rig)",
+                controller.repr()?
+            )));
+        }
         if !controller.hasattr("update")? {
             return Err(input_error(format!(
                 "controller: got {}; allowed: a built-in name, a controller file, or an object with update(t_s, measurement)",

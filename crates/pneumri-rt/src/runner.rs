@@ -230,7 +230,7 @@ pub fn run(mut opts: RunOptions) -> Result<RunReport, RtError> {
     let stats = logger.join().map_err(|_| RtError::Io("the logger thread panicked".into()))?;
     let out = out?;
     stats?;
-    let metrics = run_metrics(&out.t, &out.x, &profile.segments());
+    let metrics = run_metrics(&out.t, &out.x, None, &profile.segments(), rig.encoder.count_m);
     let mut dev: Vec<f64> = out.periods.iter().map(|p| (p - settings.period_s).abs()).collect();
     dev.sort_by(|a, b| a.total_cmp(b));
     let q = |f: f64| if dev.is_empty() { f64::NAN } else { dev[((dev.len() - 1) as f64 * f).round() as usize] };

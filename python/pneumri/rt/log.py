@@ -9,6 +9,7 @@ to its last complete chunk.
 from __future__ import annotations
 
 import json
+import math
 import os
 from dataclasses import dataclass, field
 from typing import Any
@@ -155,7 +156,10 @@ def summary(path: str | os.PathLike) -> dict[str, Any]:
             prev = float(x)
         t = [float(r["t"]) for r in ok]
         x = [float(r["position"]) for r in ok]
-        m = Metrics.from_core(_core.rt_metrics(t, x, seg)).to_dict()
+        # the encoder count (the p2p's "reached the setpoint" band) from any tick off zero
+        count_m = next((float(r["position"]) / float(r["encoder_counts"]) for r in ok if r.get("encoder_counts")), 0.0)
+        x_true = [float(r["position_true"]) if r.get("position_true") is not None else math.nan for r in ok]
+        m = Metrics.from_core(_core.rt_metrics(t, x, seg, count_m, x_true)).to_dict()
         steps = m["steps"]
     last_overruns = int(log.ticks[-1]["overruns"]) if log.ticks else 0
 
