@@ -140,7 +140,8 @@ def cmd_simulate(args) -> int:
     with atomic_output_dir(args.out, args.overwrite) as out:
         doc = _write_run(out, trace, extra)
         (out / "rig.toml").write_text(rig.provenance_toml())
-        (out / "controller.toml").write_text(f"# controller as used: {controller.source!r}" + "".join(f"\n# override: {o}" for o in args.controller_overrides) + "\n" + controller.to_toml())
+        (out / "controller.toml").write_text(f"# controller as used: {controller.source!r}" + "".join(f"\n# override: {o}" for o in args.controller_overrides)
+                                             + ("" if controller_rig is None else f"\n# built for the rig {controller_rig.label} (--controller-rig), run on {rig.label}") + "\n" + controller.to_toml())
         trace.plot(out / "plot.png", title=f"{trace.controller_label} on {rig.label}, profile {profile.name}")
         if insertion is not None:
             from pneumri.plots import plot_insertion
@@ -150,7 +151,8 @@ def cmd_simulate(args) -> int:
                            window=insertion["metrics"]["insertion_window_s"], title=f"{trace.controller_label} on {rig.label}, profile {profile.name}")
     unsettled = sum(not st["settled"] for st in doc["steps"])
     settled = f"{unsettled} of {len(doc['steps'])} steps never settled" if unsettled else f"all {len(doc['steps'])} steps settled"
-    print(f"{trace.controller_label} on {rig.label}, {profile.name}: max final error {doc['max_final_error_mm']:.3f} mm, "
+    design = f" (built for {controller_rig.label})" if controller_rig is not None else ""
+    print(f"{trace.controller_label}{design} on {rig.label}, {profile.name}: max final error {doc['max_final_error_mm']:.3f} mm (true position {_fmt(doc['max_final_error_true_mm'])} mm), "
           f"max p2p {_fmt(doc['max_p2p_oscillation_mm'])} mm, {settled}, {trace.simulated_time_s:.1f} s simulated in {trace.wall_time_s:.3f} s -> {args.out}")
     if insertion is not None:
         m = insertion["metrics"]
@@ -298,6 +300,7 @@ def cmd_compare(args) -> int:
             {
                 "controller": n,
                 "max_final_error_mm": results[n]["max_final_error_mm"],
+                "max_final_error_true_mm": results[n]["max_final_error_true_mm"],
                 "max_p2p_oscillation_mm": results[n]["max_p2p_oscillation_mm"],
                 "all_settled": results[n]["all_settled"],
                 "paper_p2p_claim_mm": P2P_LIMIT_MM.get(n),
@@ -308,15 +311,17 @@ def cmd_compare(args) -> int:
         summary.to_csv(out / "metrics.csv", index=False, float_format="%.4f")
         checks = claims(results)
         md = [f"# Controller comparison on `{rig.label}`, profile `{profile.name}`", "",
-              "| controller | max final error [mm] | max p2p oscillation [mm] | all settled | paper: p2p < [mm] | paper: error < [mm] |",
-              "|---|---|---|---|---|---|"]
+              "| controller | max final error [mm] | true position [mm] | max p2p oscillation [mm] | all settled | paper: p2p < [mm] | paper: error < [mm] |",
+              "|---|---|---|---|---|---|---|"]
         for _, r in summary.iterrows():
             claim_p2p = "" if pd.isna(r["paper_p2p_claim_mm"]) else f"{r['paper_p2p_claim_mm']:g}"
             claim_err = "" if pd.isna(r["paper_final_error_claim_mm"]) else f"{r['paper_final_error_claim_mm']:g}"
-            md.append(f"| {controller_label(r['controller'])} | {r['max_final_error_mm']:.3f} | {_fmt(r['max_p2p_oscillation_mm'])} | {r['all_settled']} | {claim_p2p} | {claim_err} |")
-        md += ["", "## Per step", "", "| controller | step [mm] | final error [mm] | overshoot [mm] | p2p [mm] | settling ±1 mm [s] | settled |", "|---|---|---|---|---|---|---|"]
+            md.append(f"| {controller_label(r['controller'])} | {r['max_final_error_mm']:.3f} | {_fmt(r['max_final_error_true_mm'])} | {_fmt(r['max_p2p_oscillation_mm'])} | {r['all_settled']} | {claim_p2p} | {claim_err} |")
+        md += ["", "## Per step", "", "Final error from the encoder reading and, beside it, from the true position; p2p from the first time the slider "
+               "reaches the setpoint (crosses it or comes within one count): 0 for a monotone approach.", "",
+               "| controller | step [mm] | final error [mm] | true position [mm] | overshoot [mm] | p2p [mm] | settling ±1 mm [s] | settled |", "|---|---|---|---|---|---|---|---|"]
         for r in rows:
-            md.append(f"| {controller_label(r['controller'])} | {r['from_mm']:.1f} → {r['to_mm']:.1f} | {r['final_error_mm']:.3f} | {r['overshoot_mm']:.3f} | {_fmt(r['p2p_oscillation_mm'])} | {_fmt(r['settling_time_s'])} | {r['settled']} |")
+            md.append(f"| {controller_label(r['controller'])} | {r['from_mm']:.1f} → {r['to_mm']:.1f} | {r['final_error_mm']:.3f} | {_fmt(r['final_error_true_mm'])} | {r['overshoot_mm']:.3f} | {_fmt(r['p2p_oscillation_mm'])} | {_fmt(r['settling_time_s'])} | {r['settled']} |")
         md += ["", "## The paper's claims (Sec. V)", ""]
         md += ["Each line: the result, our check, the measured numbers; under it what the paper says "
                "(in our words, with its section) and, for a FAIL, the numbers that break the claim.", ""]

@@ -21,6 +21,7 @@ pub mod parse;
 pub mod plant;
 pub mod pressure;
 pub mod profile;
+pub mod rng;
 pub mod rig;
 pub mod signals;
 pub mod sim;

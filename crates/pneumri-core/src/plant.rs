@@ -29,10 +29,11 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{check_range, check_span, Error, Result};
 use crate::daq::CommandPath;
-use crate::friction::FrictionLaw;
+use crate::friction::{Bristle, FrictionLaw, FrictionMemory, FrictionModel};
 use crate::line::{ChannelLine, DistributedChannel, FoptdLine, Line, LineConstants};
 use crate::line_distributed::LineParams;
-use crate::pressure::Cascade;
+use crate::pressure::{Cascade, ValveBacklash};
+use crate::rng;
 use crate::friction::interp_clamped;
 use crate::line::LineModel;
 
@@ -57,6 +58,20 @@ pub struct Plant {
     pub friction_scale: Vec<f64>,
     /// Karnopp stick window [m/s]
     pub stick_velocity_m_s: f64,
+    /// friction law: eq. (9) with Karnopp, or LuGre
+    pub friction_model: FrictionModel,
+    /// LuGre bristle σ0, σ1
+    pub bristle: Bristle,
+    /// relative spread of the breakaway level per stick [-]
+    pub breakaway_spread: f64,
+    /// valve dead band [Pa]
+    pub valve_deadband_pa: f64,
+    /// valve backlash width [Pa]
+    pub valve_hysteresis_pa: f64,
+    /// standard deviation of the chamber pressure noise [Pa]
+    pub pressure_noise_pa: f64,
+    /// seed of every random effect (`rng`)
+    pub seed: u64,
     /// valve and line lags
     pub cascade: Cascade,
     /// line transport delay [s]
@@ -105,8 +120,11 @@ pub struct PistonState {
 /// State of one valve–line–chamber channel.
 #[derive(Debug, Clone)]
 pub struct Channel {
-    /// the latest command given (before any delay), gauge [Pa]
+    /// the latest command as the valve responds to it (after its dead band and
+    /// hysteresis; before any delay), gauge [Pa]
     pub command_pa: f64,
+    /// the valve's dead band and backlash
+    pub backlash: ValveBacklash,
     /// the pressure dynamics, by line model (`line::Line`)
     pub line: ChannelLine,
 }
@@ -123,6 +141,8 @@ pub struct PlantState {
     pub channels: [Channel; 2],
     /// external force on the piston along +x (needle–tissue, a test load) [N]
     pub external_force_n: f64,
+    /// friction's memory: bristle, stick count, breakaway draw
+    pub friction: FrictionMemory,
 }
 
 impl Plant {
@@ -154,6 +174,7 @@ impl Plant {
         let pressures = self.balanced_pressures();
         let channel = |i: usize| Channel {
             command_pa: pressures[i],
+            backlash: ValveBacklash::steady(self.valve_deadband_pa, self.valve_hysteresis_pa, pressures[i]),
             line: match self.line_model {
                 LineModel::Foptd => ChannelLine::Foptd(FoptdLine::steady(pressures[i], capacity)),
                 LineModel::Distributed => ChannelLine::Distributed(
@@ -168,7 +189,17 @@ impl Plant {
             piston: PistonState { x_m: self.initial_position_m, v_m_s: 0.0, friction_n: 0.0 },
             channels: [channel(0), channel(1)],
             external_force_n: 0.0,
+            friction: FrictionMemory { breakaway_scale: self.breakaway_draw(0), ..FrictionMemory::at_rest() },
         }
+    }
+
+    /// The breakaway scale of stick number `stick` (1 without a spread).
+    #[inline]
+    pub fn breakaway_draw(&self, stick: u64) -> f64 {
+        if self.breakaway_spread == 0.0 {
+            return 1.0;
+        }
+        1.0 + self.breakaway_spread * (2.0 * rng::uniform(self.seed, rng::stream::BREAKAWAY, stick) - 1.0)
     }
 
     /// Friction scale factor at `x`.
@@ -183,10 +214,20 @@ impl Plant {
         ch.line.chamber_pressure(&self.lines)
     }
 
-    /// Chamber pressures (P1, P2), gauge [Pa].
+    /// Chamber pressures (P1, P2), gauge [Pa], with the supply's noise
+    /// (`supply.pressure_noise_pa`: white, Gaussian, one draw per substep and
+    /// chamber, a pure function of the seed and the substep number).
     #[inline]
     pub fn chamber_pressures(&self, s: &PlantState) -> (f64, f64) {
-        (self.chamber_pressure(&s.channels[0]), self.chamber_pressure(&s.channels[1]))
+        let (p1, p2) = (self.chamber_pressure(&s.channels[0]), self.chamber_pressure(&s.channels[1]));
+        if self.pressure_noise_pa == 0.0 {
+            return (p1, p2);
+        }
+        let sigma = self.pressure_noise_pa;
+        (
+            p1 + sigma * rng::normal(self.seed, rng::stream::PRESSURE_NOISE_1, s.substep),
+            p2 + sigma * rng::normal(self.seed, rng::stream::PRESSURE_NOISE_2, s.substep),
+        )
     }
 
     /// Valve outlet pressure of one channel (foptd: the delayed equivalent), gauge [Pa].
@@ -203,6 +244,8 @@ impl Plant {
     pub fn set_commands(&self, s: &mut PlantState, p1_pa: f64, p2_pa: f64) -> Result<()> {
         let t_s = s.t_s;
         for (i, (ch, p)) in s.channels.iter_mut().zip([p1_pa, p2_pa]).enumerate() {
+            // what the valve responds to: its dead band and backlash act on the command
+            let p = ch.backlash.respond(p);
             if p != ch.command_pa {
                 {
                     ch.line.command(&self.lines, t_s, p).map_err(|full| {
@@ -239,7 +282,7 @@ impl Plant {
         for (i, ch) in s.channels.iter_mut().enumerate() {
             ch.line.step(&self.lines, ch.command_pa, t0, t1, h, true, volumes[i], rates[i]);
         }
-        piston_step(self, &mut s.piston, force, h);
+        piston_step_with(self, &mut s.piston, &mut s.friction, force, h);
         s.substep += 1;
         s.t_s = t1;
     }
@@ -258,11 +301,56 @@ impl Plant {
 /// motion (or, when breaking away, the direction of the force). Friction
 /// never reverses the velocity: a sign change within the substep ends at rest,
 /// so friction can only take energy out.
+///
+/// This form starts from relaxed friction memory every call (tests of the
+/// Karnopp law); the plant steps with `piston_step_with`.
 #[inline]
 pub fn piston_step(p: &Plant, s: &mut PistonState, force: f64, h: f64) {
+    let mut memory = FrictionMemory::at_rest();
+    piston_step_with(p, s, &mut memory, force, h);
+}
+
+/// One substep of the piston with friction's memory (`friction.model`,
+/// `friction.breakaway_spread`).
+#[inline]
+pub fn piston_step_with(p: &Plant, s: &mut PistonState, memory: &mut FrictionMemory, force: f64, h: f64) {
+    if p.breakaway_spread != 0.0 {
+        // a new stick: the slider enters the stick window from outside; it gets its own breakaway level
+        let in_stick = s.v_m_s.abs() < p.stick_velocity_m_s;
+        if in_stick && !memory.in_stick {
+            memory.sticks += 1;
+            memory.breakaway_scale = p.breakaway_draw(memory.sticks);
+        }
+        memory.in_stick = in_stick;
+    }
+    match p.friction_model {
+        FrictionModel::Stribeck => karnopp_step(p, s, memory.breakaway_scale, force, h),
+        FrictionModel::Lugre => lugre_step(p, s, memory, force, h),
+    }
+}
+
+/// LuGre: the bristle advanced exactly at the substep's starting velocity,
+/// the piston semi-implicitly under the applied force and the bristle's
+/// force. No stick test: presliding is the bristle's elastic deflection.
+#[inline]
+fn lugre_step(p: &Plant, s: &mut PistonState, memory: &mut FrictionMemory, force: f64, h: f64) {
     let factor = p.friction_factor(s.x_m);
     let v = s.v_m_s;
-    let Some(friction) = p.friction.karnopp(v, force, factor, p.stick_velocity_m_s) else {
+    let g = factor * p.friction.lugre_level(v.abs(), memory.breakaway_scale);
+    let (z, friction) = p.bristle.step(memory.bristle_m, v, g, factor * p.friction.viscous_n_s_per_m, h);
+    memory.bristle_m = z;
+    let v_new = v + (force + friction) / p.mass_kg * h;
+    s.x_m += 0.5 * (v + v_new) * h;
+    s.v_m_s = v_new;
+    s.friction_n = friction;
+    clamp_to_stops(p, s);
+}
+
+#[inline]
+fn karnopp_step(p: &Plant, s: &mut PistonState, breakaway_scale: f64, force: f64, h: f64) {
+    let factor = p.friction_factor(s.x_m);
+    let v = s.v_m_s;
+    let Some(friction) = p.friction.karnopp_spread(v, force, factor, p.stick_velocity_m_s, breakaway_scale) else {
         // stuck: friction holds the applied force
         s.v_m_s = 0.0;
         s.friction_n = -force;
@@ -345,6 +433,10 @@ pub struct Supply {
     pub pressure_reference: PressureReference,
     /// ambient pressure [Pa]
     pub atmospheric_pa: f64,
+    /// standard deviation of white noise on each chamber pressure, seeded by
+    /// `simulation.seed` (0: none) [Pa]
+    #[serde(default)]
+    pub pressure_noise_pa: f64,
 }
 
 
@@ -360,6 +452,12 @@ pub struct Valve {
     pub full_scale_v: f64,
     /// valve outlet pressure at full-scale command, gauge; 0 V gives 0 Pa gauge [Pa]
     pub max_pressure_pa: f64,
+    /// dead band: a command change smaller than this does not move the valve (0: none) [Pa]
+    #[serde(default)]
+    pub deadband_pa: f64,
+    /// backlash-type hysteresis of the pressure response, full width (0: none) [Pa]
+    #[serde(default)]
+    pub hysteresis_pa: f64,
 }
 
 impl Piston {
@@ -395,6 +493,7 @@ impl Supply {
     pub fn validate(&self) -> Result<()> {
         check_span("supply.atmospheric_pa", self.atmospheric_pa, 2e5)?;
         check_span("supply.nominal_pa", self.nominal_pa, 1e7)?;
+        check_range("supply.pressure_noise_pa", self.pressure_noise_pa, 0.0, 1e5)?;
         Ok(())
     }
 }
@@ -407,6 +506,8 @@ impl Valve {
         check_range("valve.hf_gain", v.hf_gain, 0.0, 1.0)?;
         check_span("valve.full_scale_v", v.full_scale_v, 1e3)?;
         check_span("valve.max_pressure_pa", v.max_pressure_pa, 1e7)?;
+        check_range("valve.deadband_pa", v.deadband_pa, 0.0, 0.1 * v.max_pressure_pa)?;
+        check_range("valve.hysteresis_pa", v.hysteresis_pa, 0.0, 0.1 * v.max_pressure_pa)?;
         Ok(())
     }
 }

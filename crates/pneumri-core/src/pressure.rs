@@ -329,3 +329,85 @@ mod tests {
         assert_eq!(d.next_before(1.0), Some((1.0, 6.0)));
     }
 }
+
+/// A valve's static imperfections between its command and its pressure
+/// response (`valve.deadband_pa`, `valve.hysteresis_pa`): a command that
+/// differs from the last one the valve acted on by less than the dead band
+/// does not move the valve; what passes drives a backlash (play) of the
+/// hysteresis width, whose output -- the pressure the valve's eq. (1) dynamics
+/// then follow -- lags the command by half the width after every reversal.
+/// Both zero: the command passes unchanged.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ValveBacklash {
+    /// dead band [Pa]
+    pub deadband_pa: f64,
+    /// backlash width [Pa]
+    pub hysteresis_pa: f64,
+    /// the last command the valve acted on [Pa]
+    pub acted_pa: f64,
+    /// the backlash output: what the valve's dynamics follow [Pa]
+    pub output_pa: f64,
+}
+
+impl ValveBacklash {
+    /// At rest under the held command `pressure_pa` (output = command).
+    pub fn steady(deadband_pa: f64, hysteresis_pa: f64, pressure_pa: f64) -> Self {
+        ValveBacklash { deadband_pa, hysteresis_pa, acted_pa: pressure_pa, output_pa: pressure_pa }
+    }
+
+    /// The valve's response to a new command [Pa].
+    #[inline]
+    pub fn respond(&mut self, command_pa: f64) -> f64 {
+        if self.deadband_pa == 0.0 && self.hysteresis_pa == 0.0 {
+            self.acted_pa = command_pa;
+            self.output_pa = command_pa;
+            return command_pa;
+        }
+        if (command_pa - self.acted_pa).abs() < self.deadband_pa {
+            return self.output_pa;
+        }
+        self.acted_pa = command_pa;
+        let half = 0.5 * self.hysteresis_pa;
+        if command_pa > self.output_pa + half {
+            self.output_pa = command_pa - half;
+        } else if command_pa < self.output_pa - half {
+            self.output_pa = command_pa + half;
+        }
+        self.output_pa
+    }
+}
+
+#[cfg(test)]
+mod backlash_tests {
+    use super::ValveBacklash;
+
+    #[test]
+    fn dead_band_ignores_small_command_changes() {
+        // staircase in 100 Pa steps with a 250 Pa dead band: the valve moves on every third step
+        let mut v = ValveBacklash::steady(250.0, 0.0, 0.0);
+        let out: Vec<f64> = (1..=9).map(|k| v.respond(100.0 * k as f64)).collect();
+        assert_eq!(out, vec![0.0, 0.0, 300.0, 300.0, 300.0, 600.0, 600.0, 600.0, 900.0]);
+    }
+
+    #[test]
+    fn hysteresis_is_a_backlash_of_the_given_width() {
+        // up a staircase to 1000 Pa, then down: the output trails by half the 400 Pa width
+        // on the way up, stays put for the first 400 Pa of the reversal, then trails from above
+        let mut v = ValveBacklash::steady(0.0, 400.0, 0.0);
+        let up: Vec<f64> = (1..=10).map(|k| v.respond(100.0 * k as f64)).collect();
+        assert_eq!(up, vec![0.0, 0.0, 100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 700.0, 800.0]);
+        let down: Vec<f64> = (0..10).rev().map(|k| v.respond(100.0 * k as f64)).collect();
+        assert_eq!(down, vec![800.0, 800.0, 800.0, 800.0, 700.0, 600.0, 500.0, 400.0, 300.0, 200.0]);
+        // the loop's width: for a command of 500 Pa the output was 300 up and 700 down
+        assert_eq!((up[4], down[4]), (300.0, 700.0));
+        assert_eq!(down[4] - up[4], 400.0);
+    }
+
+    #[test]
+    fn zero_width_passes_the_command() {
+        let mut v = ValveBacklash::steady(0.0, 0.0, 1.0);
+        for c in [1.5, -3.0, 2.0e5, 2.0e5 + 1e-9] {
+            assert_eq!(v.respond(c), c);
+        }
+    }
+}

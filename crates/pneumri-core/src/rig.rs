@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 use crate::daq::{AnalogOut, CommandPath, ValveMap};
 pub use crate::error::check_span;
 use crate::error::{check_range, Error, Result};
-use crate::friction::FrictionLaw;
+use crate::friction::{Bristle, FrictionLaw};
 use crate::line::{LineConstants};
 use crate::plant::Plant;
 use crate::pressure::{Cascade, LeadLag};
@@ -33,13 +33,18 @@ pub use crate::parse::{apply_override, deserialize_table};
 /// The built-in rig of the paper (Yang, Tan, McMillan, Gullapalli, Desai).
 pub const DESAI2011_TOML: &str = include_str!("../../../rigs/desai2011.toml");
 
+/// The paper's rig made harder: LuGre friction with a breakaway spread, valve
+/// dead band and hysteresis, pressure noise (docs/rig.md, "desai2011-stress").
+pub const DESAI2011_STRESS_TOML: &str = include_str!("../../../rigs/desai2011-stress.toml");
+
 /// Names of the built-in rigs, usable instead of a path.
-pub const BUILTIN_RIGS: &[&str] = &["desai2011"];
+pub const BUILTIN_RIGS: &[&str] = &["desai2011", "desai2011-stress"];
 
 /// The text of a built-in rig file, by name.
 pub fn builtin_rig_toml(name: &str) -> Option<&'static str> {
     match name {
         "desai2011" => Some(DESAI2011_TOML),
+        "desai2011-stress" => Some(DESAI2011_STRESS_TOML),
         _ => None,
     }
 }
@@ -122,6 +127,10 @@ pub struct Control {
 pub struct Simulation {
     /// plant integration rate; an integer multiple of `control.rate_hz` [Hz]
     pub substep_hz: f64,
+    /// seed of the plant's random effects (pressure noise, breakaway spread):
+    /// the same seed gives bit-identical runs
+    #[serde(default)]
+    pub seed: u64,
 }
 
 
@@ -348,6 +357,13 @@ impl Plant {
             friction_position_m: rig.friction.position_m.clone(),
             friction_scale: rig.friction.scale.clone(),
             stick_velocity_m_s: rig.friction.stick_velocity_m_s,
+            friction_model: rig.friction.model,
+            bristle: Bristle { stiffness_n_per_m: rig.friction.bristle_stiffness_n_per_m, damping_n_s_per_m: rig.friction.bristle_damping_n_s_per_m },
+            breakaway_spread: rig.friction.breakaway_spread,
+            valve_deadband_pa: rig.valve.deadband_pa,
+            valve_hysteresis_pa: rig.valve.hysteresis_pa,
+            pressure_noise_pa: rig.supply.pressure_noise_pa,
+            seed: rig.simulation.seed,
             cascade,
             delay_s: rig.line.delay_s,
             dt_s: 1.0 / rig.simulation.substep_hz,

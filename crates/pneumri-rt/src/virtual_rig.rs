@@ -322,7 +322,8 @@ impl VirtualRig {
                             // one command per period fits the line's queue; a client writing
                             // faster within one plant instant supersedes its own last command
                             self.plant.set_commands(&mut self.state, p1, p2).map_err(|e| RtError::Hardware(format!("virtual rig: {e}")))?;
-                            self.valve_monitors.set(self.state.t_s, [p1, p2]);
+                            // the monitors read what the valves respond to (after their dead band and hysteresis)
+                            self.valve_monitors.set(self.state.t_s, [self.state.channels[0].command_pa, self.state.channels[1].command_pa]);
                         }
                     }
                     if self.lockstep {
