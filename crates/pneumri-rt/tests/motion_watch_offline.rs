@@ -1,7 +1,7 @@
 //! The motion watch (frozen encoder / stuck valve) run offline over simulated
 //! fig6 traces, tick by tick: no false trip for any built-in controller on the
 //! nominal rig, on the distributed-line rig (whose chamber pressures are not
-//! the watch's eq. 5 model) and on random rigs the watch and the controller do
+//! the watch's eq. 5 model), on desai2011-stress and on random rigs the watch and the controller do
 //! not know (mass, line delay with the line pole scaled 1/delay, friction, each
 //! × U(0.6, 1.4)), and none of the whole supervisor's checks either; and, in a
 //! closed loop with the fault injected, a frozen encoder and a stuck valve trip
@@ -41,6 +41,8 @@ impl Rng {
 fn plants() -> Vec<(String, Rig)> {
     let nominal = rig(&[]);
     let mut out = vec![("nominal".to_string(), nominal.clone()), ("distributed line".to_string(), rig(&[("line.model", "\"distributed\"".into())]))];
+    // the harder plant (LuGre, breakaway spread, valve dead band and hysteresis, pressure noise), unknown to the watch
+    out.push(("desai2011-stress".to_string(), Rig::builtin("desai2011-stress", &[]).unwrap().unwrap()));
     let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
     for k in 0..20 {
         let (m, d, f) = (rng.uniform(0.6, 1.4), rng.uniform(0.6, 1.4), rng.uniform(0.6, 1.4));
