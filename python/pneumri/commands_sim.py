@@ -26,6 +26,8 @@ def register(sub) -> None:
     _add_rig_args(p)
     p.add_argument("--controller", default="smc1", help="smc1, smc2, smc3, pid, or a controller TOML file (default: smc1)")
     p.add_argument("--controller-set", dest="controller_overrides", action="append", default=[], metavar="KEY=VALUE", help="override a controller parameter (repeatable)")
+    p.add_argument("--controller-rig", metavar="RIG", help="build the controller for this rig (built-in name or rig TOML file) and run it on --rig: "
+                                                          "how a controller designed for one rig does on another (default: --rig with its --set overrides)")
     _add_profile_args(p)
     p.add_argument("--tissue", choices=["auto", "on", "off"], default="auto", help="the rig's [tissue] phantom in front of the needle: auto = on for --profile insertion (default)")
     p.add_argument("--no-hysteresis-compensation", dest="compensate_hysteresis", action="store_false", help="give the controller the raw force-sensor reading instead of the one compensated with the exact hysteresis inverse (default: compensated)")
@@ -130,18 +132,20 @@ def cmd_simulate(args) -> int:
     rig = load_rig(args.rig, args.overrides)
     profile = load_profile(args.profile, args.hold_s)
     controller = load_controller(args.controller, args.controller_overrides)
+    controller_rig = None if args.controller_rig is None else _load_controller_rig(args.controller_rig)
     tissue = {"auto": None, "on": True, "off": False}[args.tissue]
     with_tissue = tissue_active(profile, tissue)
-    trace = simulate(rig, controller, profile, tissue=with_tissue, compensate_hysteresis=args.compensate_hysteresis)
+    trace = simulate(rig, controller, profile, controller_rig, tissue=with_tissue, compensate_hysteresis=args.compensate_hysteresis)
     extra: dict = {}
     insertion = None
     if with_tissue:
-        insertion = _insertion_runs(rig, controller, profile, trace, args.compensate_hysteresis)
+        insertion = _insertion_runs(rig, controller, profile, trace, args.compensate_hysteresis, controller_rig)
         extra = {"tissue": True, "hysteresis_compensation": args.compensate_hysteresis, **insertion["metrics"]}
     with atomic_output_dir(args.out, args.overwrite) as out:
         doc = _write_run(out, trace, extra)
         (out / "rig.toml").write_text(rig.provenance_toml())
-        (out / "controller.toml").write_text(f"# controller as used: {controller.source!r}" + "".join(f"\n# override: {o}" for o in args.controller_overrides) + "\n" + controller.to_toml())
+        (out / "controller.toml").write_text(f"# controller as used: {controller.source!r}" + "".join(f"\n# override: {o}" for o in args.controller_overrides)
+                                             + ("" if controller_rig is None else f"\n# built for the rig {controller_rig.label} (--controller-rig), run on {rig.label}") + "\n" + controller.to_toml())
         trace.plot(out / "plot.png", title=f"{trace.controller_label} on {rig.label}, profile {profile.name}")
         if insertion is not None:
             from pneumri.plots import plot_insertion
@@ -151,7 +155,8 @@ def cmd_simulate(args) -> int:
                            window=insertion["metrics"]["insertion_window_s"], title=f"{trace.controller_label} on {rig.label}, profile {profile.name}")
     unsettled = sum(not st["settled"] for st in doc["steps"])
     settled = f"{unsettled} of {len(doc['steps'])} steps never settled" if unsettled else f"all {len(doc['steps'])} steps settled"
-    print(f"{trace.controller_label} on {rig.label}, {profile.name}: max final error {doc['max_final_error_mm']:.3f} mm, "
+    design = f" (built for {controller_rig.label})" if controller_rig is not None else ""
+    print(f"{trace.controller_label}{design} on {rig.label}, {profile.name}: max final error {doc['max_final_error_mm']:.3f} mm (true position {_fmt(doc['max_final_error_true_mm'])} mm), "
           f"max p2p {_fmt(doc['max_p2p_oscillation_mm'])} mm, {settled}, {trace.simulated_time_s:.1f} s simulated in {trace.wall_time_s:.3f} s -> {args.out}")
     if insertion is not None:
         m = insertion["metrics"]
@@ -160,14 +165,26 @@ def cmd_simulate(args) -> int:
     return 0
 
 
-def _insertion_runs(rig, controller, profile, trace, compensate_hysteresis: bool) -> dict:
+def _load_controller_rig(name: str):
+    """`--controller-rig`: a rig like `--rig`, its errors naming this flag."""
+    from pneumri.errors import InputError
+    from pneumri.rig import load_rig
+
+    try:
+        return load_rig(name)
+    except InputError as e:
+        text = str(e)
+        raise InputError(text.replace("--rig:", "--controller-rig:", 1) if text.startswith("--rig:") else f"--controller-rig {name}: {text}") from None
+
+
+def _insertion_runs(rig, controller, profile, trace, compensate_hysteresis: bool, controller_rig=None) -> dict:
     """The companion run with the opposite force feed-forward setting and the insertion metrics."""
     from pneumri.insertion import compensated_force, insertion_metrics
     from pneumri.simulation import simulate
 
     ff_on = bool(controller.params.get("force_feedforward", True))
     other_cfg = controller.with_overrides({"force_feedforward": not ff_on})
-    other = simulate(rig, other_cfg, profile, tissue=True, compensate_hysteresis=compensate_hysteresis)
+    other = simulate(rig, other_cfg, profile, controller_rig, tissue=True, compensate_hysteresis=compensate_hysteresis)
     ff, no_ff = (trace, other) if ff_on else (other, trace)
     compensated = compensated_force(ff, rig, compensate_hysteresis)
     return {
@@ -287,6 +304,7 @@ def cmd_compare(args) -> int:
             {
                 "controller": n,
                 "max_final_error_mm": results[n]["max_final_error_mm"],
+                "max_final_error_true_mm": results[n]["max_final_error_true_mm"],
                 "max_p2p_oscillation_mm": results[n]["max_p2p_oscillation_mm"],
                 "all_settled": results[n]["all_settled"],
                 "paper_p2p_claim_mm": P2P_LIMIT_MM.get(n),
@@ -297,15 +315,17 @@ def cmd_compare(args) -> int:
         summary.to_csv(out / "metrics.csv", index=False, float_format="%.4f")
         checks = claims(results)
         md = [f"# Controller comparison on `{rig.label}`, profile `{profile.name}`", "",
-              "| controller | max final error [mm] | max p2p oscillation [mm] | all settled | paper: p2p < [mm] | paper: error < [mm] |",
-              "|---|---|---|---|---|---|"]
+              "| controller | max final error [mm] | true position [mm] | max p2p oscillation [mm] | all settled | paper: p2p < [mm] | paper: error < [mm] |",
+              "|---|---|---|---|---|---|---|"]
         for _, r in summary.iterrows():
             claim_p2p = "" if pd.isna(r["paper_p2p_claim_mm"]) else f"{r['paper_p2p_claim_mm']:g}"
             claim_err = "" if pd.isna(r["paper_final_error_claim_mm"]) else f"{r['paper_final_error_claim_mm']:g}"
-            md.append(f"| {controller_label(r['controller'])} | {r['max_final_error_mm']:.3f} | {_fmt(r['max_p2p_oscillation_mm'])} | {r['all_settled']} | {claim_p2p} | {claim_err} |")
-        md += ["", "## Per step", "", "| controller | step [mm] | final error [mm] | overshoot [mm] | p2p [mm] | settling ±1 mm [s] | settled |", "|---|---|---|---|---|---|---|"]
+            md.append(f"| {controller_label(r['controller'])} | {r['max_final_error_mm']:.3f} | {_fmt(r['max_final_error_true_mm'])} | {_fmt(r['max_p2p_oscillation_mm'])} | {r['all_settled']} | {claim_p2p} | {claim_err} |")
+        md += ["", "## Per step", "", "Final error from the encoder reading and, beside it, from the true position; p2p from the first time the slider "
+               "reaches the setpoint (crosses it or comes within one count): 0 for a monotone approach.", "",
+               "| controller | step [mm] | final error [mm] | true position [mm] | overshoot [mm] | p2p [mm] | settling ±1 mm [s] | settled |", "|---|---|---|---|---|---|---|---|"]
         for r in rows:
-            md.append(f"| {controller_label(r['controller'])} | {r['from_mm']:.1f} → {r['to_mm']:.1f} | {r['final_error_mm']:.3f} | {r['overshoot_mm']:.3f} | {_fmt(r['p2p_oscillation_mm'])} | {_fmt(r['settling_time_s'])} | {r['settled']} |")
+            md.append(f"| {controller_label(r['controller'])} | {r['from_mm']:.1f} → {r['to_mm']:.1f} | {r['final_error_mm']:.3f} | {_fmt(r['final_error_true_mm'])} | {r['overshoot_mm']:.3f} | {_fmt(r['p2p_oscillation_mm'])} | {_fmt(r['settling_time_s'])} | {r['settled']} |")
         md += ["", "## The paper's claims (Sec. V)", ""]
         md += ["Each line: the result, our check, the measured numbers; under it what the paper says "
                "(in our words, with its section) and, for a FAIL, the numbers that break the claim.", ""]
