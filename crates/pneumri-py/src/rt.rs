@@ -16,6 +16,8 @@ use pyo3::types::PyDict;
 use pneumri_core::metrics::run_metrics;
 use pneumri_rt::config::Backend;
 use pneumri_rt::protocol::{fault, Request};
+use pneumri_core::Profile;
+use pneumri_rt::setpoint::LiveSetpoint;
 use pneumri_rt::virtual_rig::{self, FaultPlan};
 use pneumri_rt::{RtError, RunOptions};
 
@@ -64,6 +66,10 @@ fn rt_run<'py>(
     opts.lockstep = lockstep;
     opts.stop = Arc::new(AtomicBool::new(false));
     let report = py.detach(|| pneumri_rt::run(opts)).map_err(rt_err)?;
+    report_dict(py, report)
+}
+
+fn report_dict(py: Python<'_>, report: pneumri_rt::RunReport) -> PyResult<Bound<'_, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("backend", report.backend)?;
     d.set_item("ticks", report.ticks)?;
@@ -83,6 +89,96 @@ fn rt_run<'py>(
     d.set_item("periods_s", report.periods_s)?;
     d.set_item("metrics", metrics_dict(py, &report.metrics)?)?;
     Ok(d)
+}
+
+/// A real-time loop running in the background on setpoints written at run
+/// time (`pneumri serve`): `set`, `hold`, `emergency`, `state`, `finish`.
+#[pyclass(name = "LiveRun", module = "pneumri._core")]
+pub struct PyLiveRun {
+    live: Arc<LiveSetpoint>,
+    stop: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<Result<pneumri_rt::RunReport, RtError>>>,
+}
+
+/// Starts the loop on `rig` with live setpoints (initially: hold where the
+/// axis is); returns at once with a `LiveRun`.
+#[pyfunction]
+#[pyo3(signature = (rig, controller, *, backend=None, address=None, log=None, controller_name=None))]
+fn rt_start(rig: &PyRig, controller: &PyControllerConfig, backend: Option<&str>, address: Option<String>, log: Option<PathBuf>, controller_name: Option<String>) -> PyResult<PyLiveRun> {
+    let r = rig.inner.clone();
+    let settings = pneumri_rt::RtSettings::from_rig(&r).map_err(rt_err)?;
+    // the profile is only the log's record of the start: hold at the retracted soft limit
+    let profile = Profile { name: "live setpoints (pneumri serve)".into(), initial_m: settings.safety.soft_min_m, steps: vec![], end_s: 0.0 };
+    let mut opts = RunOptions::new(r, controller.inner, profile);
+    if let Some(b) = backend {
+        opts.backend = Some(Backend::parse(b).map_err(|e| rt_err(e.into()))?);
+    }
+    if let Some(n) = controller_name {
+        opts.controller_name = n;
+    }
+    opts.address = address;
+    opts.log_path = log;
+    let live = Arc::new(LiveSetpoint::default());
+    opts.live_setpoint = Some(live.clone());
+    let stop = opts.stop.clone();
+    let live_t = live.clone();
+    let thread = std::thread::Builder::new()
+        .name("pneumri-live".into())
+        .spawn(move || {
+            let out = pneumri_rt::run(opts);
+            // a run that failed before its loop has ended as well
+            live_t.end();
+            out
+        })
+        .map_err(|e| PyRuntimeError::new_err(format!("cannot start the run thread: {e}")))?;
+    Ok(PyLiveRun { live, stop, thread: Some(thread) })
+}
+
+#[pymethods]
+impl PyLiveRun {
+    /// New setpoint [m] (clamped by the loop to the soft limits).
+    fn set(&self, x_m: f64) -> PyResult<()> {
+        if !x_m.is_finite() {
+            return Err(input_error(format!("setpoint: got {x_m}; allowed: a finite position in m")));
+        }
+        self.live.set(x_m);
+        Ok(())
+    }
+
+    /// Hold where the axis is now.
+    fn hold(&self) {
+        self.live.hold();
+    }
+
+    /// The supervisor's safe state at the loop's next tick (an operator stop).
+    fn emergency(&self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    }
+
+    /// The loop's published state: position_m, setpoint_m, t_s, settled,
+    /// running, ended, fault (cause name or None), fault_message.
+    fn state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let p = self.live.read();
+        let d = PyDict::new(py);
+        d.set_item("position_m", p.position_m)?;
+        d.set_item("setpoint_m", p.setpoint_m)?;
+        d.set_item("t_s", p.t_s)?;
+        d.set_item("settled", p.settled)?;
+        d.set_item("running", p.running)?;
+        d.set_item("ended", p.ended)?;
+        d.set_item("fault", p.fault.map(|f| f.cause.as_str()))?;
+        d.set_item("fault_message", p.fault.map(|f| f.message()))?;
+        Ok(d)
+    }
+
+    /// Stops the loop (operator stop, then the safe state) and waits for it;
+    /// returns the run report, or raises the error that ended the run early.
+    fn finish<'py>(&mut self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        let Some(t) = self.thread.take() else { return Ok(None) };
+        let out = py.detach(|| t.join()).map_err(|_| PyRuntimeError::new_err("the run thread panicked"))?;
+        Ok(Some(report_dict(py, out.map_err(rt_err)?)?))
+    }
 }
 
 /// The virtual rig server (the simulator's plant behind the UDP protocol).
@@ -159,6 +255,8 @@ fn rt_metrics<'py>(py: Python<'py>, t: Vec<f64>, x: Vec<f64>, segments: Vec<(f64
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyVirtualRig>()?;
+    m.add_class::<PyLiveRun>()?;
+    m.add_function(wrap_pyfunction!(rt_start, m)?)?;
     m.add_function(wrap_pyfunction!(rt_run, m)?)?;
     m.add_function(wrap_pyfunction!(virtual_rig_request, m)?)?;
     m.add_function(wrap_pyfunction!(rt_metrics, m)?)?;

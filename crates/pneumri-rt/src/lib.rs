@@ -23,6 +23,7 @@ pub mod motion_watch;
 pub mod protocol;
 pub mod rig_owner;
 pub mod runner;
+pub mod setpoint;
 pub mod signals;
 pub mod stop_early;
 pub mod supervisor;

@@ -37,6 +37,7 @@ use crate::config::{Backend, RtSettings};
 use crate::hardware::{Commands, Hardware, Managed, Readings, Status};
 use crate::log::{self, EndRecord, LogItem, McapLog, TickRecord};
 use pneumri_core::Sample;
+use crate::setpoint::{LiveSetpoint, SettleWatch};
 use crate::supervisor::{FaultCause, FaultRecord, Supervisor, SupervisorState, TickInput};
 use crate::RtError;
 
@@ -70,6 +71,10 @@ pub struct RunOptions {
     pub lockstep: bool,
     /// a clock to use instead of the monotonic one (or the simulated one with `lockstep`): tests
     pub clock: Option<Box<dyn LoopClock>>,
+    /// setpoints written at run time by another thread instead of the profile
+    /// (`pneumri serve`): the loop runs until a stop or a fault, and publishes
+    /// its measurement there (`setpoint`)
+    pub live_setpoint: Option<Arc<LiveSetpoint>>,
 }
 
 impl RunOptions {
@@ -89,6 +94,7 @@ impl RunOptions {
             hardware: None,
             lockstep: false,
             clock: None,
+            live_setpoint: None,
         }
     }
 }
@@ -203,6 +209,7 @@ pub fn run(mut opts: RunOptions) -> Result<RunReport, RtError> {
     let settings_c = settings.clone();
     let rig_c = rig.clone();
     let profile_c = profile.clone();
+    let live_c = opts.live_setpoint.clone();
     let mut loop_clock: Box<dyn LoopClock> = match opts.clock.take() {
         Some(c) => c,
         None if opts.lockstep => Box::new(SimulatedClock::new(settings.period_s)),
@@ -219,9 +226,12 @@ pub fn run(mut opts: RunOptions) -> Result<RunReport, RtError> {
             clock::request_fifo(settings_c.rt_priority, &mut setup);
             // activate after the (slow) real-time setup, so the plant and the loop start together
             let out = match hw.activate() {
-                Ok(()) => Ok(run_loop(&rig_c, &settings_c, &controller, &profile_c, &mut hw, tx, &stop, loop_clock.as_mut())),
+                Ok(()) => Ok(run_loop(&rig_c, &settings_c, &controller, &profile_c, &mut hw, tx, &stop, loop_clock.as_mut(), live_c.as_deref())),
                 Err(e) => Err(crate::rig_owner::classify(e)),
             };
+            if let Some(l) = &live_c {
+                l.end();
+            }
             clock::unlock_memory(&setup);
             (out, setup, hw)
         })
@@ -271,11 +281,15 @@ fn run_loop(
     mut tx: rtrb::Producer<LogItem>,
     stop: &AtomicBool,
     clock: &mut dyn LoopClock,
+    live: Option<&LiveSetpoint>,
 ) -> LoopOut {
     let period_s = settings.period_s;
     let period_ns = (period_s * 1e9).round() as i64;
-    let expected = (profile.end_s / period_s + 1e-9).floor() as u64 + 1;
+    // live setpoints: no end known; the report's samples are not kept
+    let expected = if live.is_some() { 0 } else { (profile.end_s / period_s + 1e-9).floor() as u64 + 1 };
     let cap = expected as usize + 16;
+    let mut settle = SettleWatch::new(rig.encoder.count_m);
+    let mut fault_published = false;
     // everything the loop needs, allocated before it starts
     let mut t_all: Vec<f64> = Vec::with_capacity(cap);
     let mut x_all: Vec<f64> = Vec::with_capacity(cap);
@@ -328,7 +342,10 @@ fn run_loop(
 
         let status = hw.read(t, measured_period, &mut readings);
         let position = readings.counts as f64 * count_m;
-        let setpoint = profile.setpoint_at(t);
+        let setpoint = match live {
+            Some(l) => l.take(position, settings.safety.soft_min_m, settings.safety.soft_max_m),
+            None => profile.setpoint_at(t),
+        };
         let force_n = force.newtons(readings.force_volts);
         let mut input = TickInput {
             t_s: t,
@@ -437,13 +454,20 @@ fn run_loop(
         if tx.push(LogItem::Tick(rec)).is_err() {
             end.dropped_records += 1;
         }
+        if let Some(l) = live {
+            let settled = settle.update(t, readings.counts, position, setpoint) && fault.is_none();
+            l.publish(t, position, settled);
+            if let (Some(f), false) = (fault, fault_published) {
+                fault_published = l.publish_fault(f);
+            }
+        }
         if fault.is_none() && t_all.len() < t_all.capacity() {
             t_all.push(t);
             x_all.push(position);
         }
         end.ticks += 1;
         tick += 1;
-        if vented || (fault.is_none() && t + 0.5 * period_s >= profile.end_s) {
+        if vented || (fault.is_none() && live.is_none() && t + 0.5 * period_s >= profile.end_s) {
             break;
         }
         deadline += period_ns;
