@@ -27,6 +27,7 @@ COMMAND_MODULES = [
     "force.cli",
     "mri.cli",
     "identify.cli",
+    "navigation.cli",
 ]
 
 

@@ -156,7 +156,7 @@ impl PyLiveRun {
     }
 
     /// The loop's published state: position_m, setpoint_m, t_s, settled,
-    /// running, ended, fault (cause name or None), fault_message.
+    /// running, ended, fault (cause name or None), fault_message, stop_signalled.
     fn state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let p = self.live.read();
         let d = PyDict::new(py);
@@ -168,6 +168,8 @@ impl PyLiveRun {
         d.set_item("ended", p.ended)?;
         d.set_item("fault", p.fault.map(|f| f.cause.as_str()))?;
         d.set_item("fault_message", p.fault.map(|f| f.message()))?;
+        // SIGINT/SIGTERM taken by the loop's handler while it ran (kept until a next run)
+        d.set_item("stop_signalled", pneumri_rt::signals::StopSignals::requested())?;
         Ok(d)
     }
 
@@ -179,6 +181,13 @@ impl PyLiveRun {
         let out = py.detach(|| t.join()).map_err(|_| PyRuntimeError::new_err("the run thread panicked"))?;
         Ok(Some(report_dict(py, out.map_err(rt_err)?)?))
     }
+}
+
+/// The rig's soft limits (low, high) [m], as the loop's supervisor enforces them.
+#[pyfunction]
+fn rt_soft_limits(rig: &PyRig) -> PyResult<(f64, f64)> {
+    let s = pneumri_rt::RtSettings::from_rig(&rig.inner).map_err(rt_err)?;
+    Ok((s.safety.soft_min_m, s.safety.soft_max_m))
 }
 
 /// The virtual rig server (the simulator's plant behind the UDP protocol).
@@ -257,6 +266,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyVirtualRig>()?;
     m.add_class::<PyLiveRun>()?;
     m.add_function(wrap_pyfunction!(rt_start, m)?)?;
+    m.add_function(wrap_pyfunction!(rt_soft_limits, m)?)?;
     m.add_function(wrap_pyfunction!(rt_run, m)?)?;
     m.add_function(wrap_pyfunction!(virtual_rig_request, m)?)?;
     m.add_function(wrap_pyfunction!(rt_metrics, m)?)?;

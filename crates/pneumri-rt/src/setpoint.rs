@@ -6,18 +6,23 @@
 //! Everything is an atomic: neither side ever waits for the other (the fault
 //! record, written once, goes through a `try_lock` on the loop's side).
 //!
-//! Settled: |setpoint − position| ≤ `SETTLED_COUNTS` encoder counts and no
-//! count change for `SETTLED_STILL_S`.
+//! Settled: |setpoint − position| ≤ `SETTLED_BAND_M` (at least 2 encoder
+//! counts) and no count change for `SETTLED_STILL_S`.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Mutex;
 
 use crate::supervisor::FaultRecord;
 
-/// The settled band [counts]: 2 counts (25 µm on the LIN-500) is the resolution
-/// the controllers hold a step to (their steady-state error is within ±1 count
-/// plus one count of quantisation).
-pub const SETTLED_COUNTS: f64 = 2.0;
+/// The settled band [m]: 0.1 mm, the needle placement the navigation protocol
+/// asks for (issue 13: the final tip within 0.1 mm of the target); 8 counts of
+/// the LIN-500. The SMC controllers come to rest (held by friction) anywhere in
+/// a band of a few tenths of a mm around the setpoint, so a tighter band would
+/// leave most moves unfinished; a move that comes to rest outside it never
+/// reports arrival.
+pub const SETTLED_BAND_M: f64 = 0.1e-3;
+/// The band is never narrower than this many encoder counts (a coarse encoder).
+pub const SETTLED_MIN_COUNTS: f64 = 2.0;
 /// How long the encoder must not change to call the axis at rest [s]: 0.2 s is
 /// some 20 control periods and longer than a stick-slip pause of a slow approach.
 pub const SETTLED_STILL_S: f64 = 0.2;
@@ -140,7 +145,7 @@ pub struct SettleWatch {
 
 impl SettleWatch {
     pub fn new(count_m: f64) -> Self {
-        SettleWatch { band_m: SETTLED_COUNTS * count_m * (1.0 + 1e-9), last_counts: i64::MIN, still_since_s: f64::NAN }
+        SettleWatch { band_m: SETTLED_BAND_M.max(SETTLED_MIN_COUNTS * count_m) * (1.0 + 1e-9), last_counts: i64::MIN, still_since_s: f64::NAN }
     }
 
     pub fn update(&mut self, t_s: f64, counts: i64, position_m: f64, setpoint_m: f64) -> bool {
@@ -171,15 +176,20 @@ mod tests {
     fn settled_needs_the_band_and_a_still_encoder() {
         let c = 12.7e-6;
         let mut w = SettleWatch::new(c);
-        // 2 counts off, still: settled after 0.2 s, not before
-        assert!(!w.update(0.0, 100, 100.0 * c, 102.0 * c));
-        assert!(!w.update(0.19, 100, 100.0 * c, 102.0 * c));
-        assert!(w.update(0.2, 100, 100.0 * c, 102.0 * c));
+        // 0.099 mm off, still: settled after 0.2 s, not before
+        let near = 100.0 * c + 0.099e-3;
+        assert!(!w.update(0.0, 100, 100.0 * c, near));
+        assert!(!w.update(0.19, 100, 100.0 * c, near));
+        assert!(w.update(0.2, 100, 100.0 * c, near));
         // a count change restarts the wait
-        assert!(!w.update(0.25, 101, 101.0 * c, 102.0 * c));
-        // 3 counts off is never settled
+        assert!(!w.update(0.25, 101, 101.0 * c, near));
+        // 0.101 mm off is never settled
         let mut w = SettleWatch::new(c);
-        w.update(0.0, 100, 100.0 * c, 103.0 * c);
-        assert!(!w.update(1.0, 100, 100.0 * c, 103.0 * c));
+        w.update(0.0, 100, 100.0 * c, 100.0 * c + 0.101e-3);
+        assert!(!w.update(1.0, 100, 100.0 * c, 100.0 * c + 0.101e-3));
+        // a coarse encoder: 2 counts at least
+        let mut w = SettleWatch::new(1e-3);
+        w.update(0.0, 10, 10e-3, 11.9e-3);
+        assert!(w.update(0.3, 10, 10e-3, 11.9e-3));
     }
 }

@@ -40,7 +40,7 @@ import select
 import socket
 import time
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Iterator, Protocol
 
 import numpy as np
 
@@ -118,6 +118,17 @@ class ProtocolSession:
 
     # -- messages ----------------------------------------------------------------------------
     def handle(self, msg: igtl.Message | igtl.MessageError) -> list[igtl.Message]:
+        return list(self.handle_steps(msg))
+
+    def handle_steps(self, msg: igtl.Message | igtl.MessageError) -> Iterator[igtl.Message]:
+        """The replies to `msg` one by one, each as soon as it is known (for the socket)."""
+        m = None if isinstance(msg, igtl.MessageError) else _NUMBERED.match(msg.device)
+        if m and msg.type == "STRING" and m.group(1) == "CMD":
+            yield from self._command_steps(m.group(2), str(msg.content).strip())
+        else:
+            yield from self._handle_other(msg)
+
+    def _handle_other(self, msg: igtl.Message | igtl.MessageError) -> list[igtl.Message]:
         if isinstance(msg, igtl.MessageError):
             return [self._status("CURRENT_STATUS", msg.status, "MALFORMED", str(msg))]
         if msg.type.startswith("GET_"):
@@ -135,31 +146,40 @@ class ProtocolSession:
                              f"{msg.type} {msg.device!r}: expected STRING CMD_nnnn, TRANSFORM CLB_nnnn or TGT_nnnn, or a GET_ query")]
 
     def _command(self, number: str, phase: str) -> list[igtl.Message]:
-        out = [igtl.Message("STRING", f"ACK_{number}", phase)]
+        return list(self._command_steps(number, phase))
+
+    def _command_steps(self, number: str, phase: str) -> Iterator[igtl.Message]:
+        """The replies to a command, in order; the ACK and CURRENT_STATUS are yielded before
+        the phase's work (a START_UP that brings the hardware up takes a second or more)."""
+        yield igtl.Message("STRING", f"ACK_{number}", phase)
         if phase not in PHASES:
-            return out + [self._status("CURRENT_STATUS", igtl.STATUS_UNKNOWN_INSTRUCTION, phase[:20],
-                                       f"unknown phase {phase!r}; allowed: {', '.join(PHASES)}")]
-        out.append(self._status("CURRENT_STATUS", igtl.STATUS_OK, phase))
+            yield self._status("CURRENT_STATUS", igtl.STATUS_UNKNOWN_INSTRUCTION, phase[:20],
+                               f"unknown phase {phase!r}; allowed: {', '.join(PHASES)}")
+            return
+        yield self._status("CURRENT_STATUS", igtl.STATUS_OK, phase)
         if phase == "EMERGENCY":
             self.robot.emergency()
             self.moving = False
             self.phase = phase
-            return out + [self._status("EMERGENCY", igtl.STATUS_OK, "EMERGENCY")]
+            yield self._status("EMERGENCY", igtl.STATUS_OK, "EMERGENCY")
+            return
         if phase == "STOP":
             self.robot.hold()
             self.moving = False
             self.phase = phase
-            return out + [self._status("STOP", igtl.STATUS_OK, "STOP")]
+            yield self._status("STOP", igtl.STATUS_OK, "STOP")
+            return
         if phase == "MOVE_TO_TARGET":
             if self.target_q is None or self.phase == "MANUAL":
                 why = "the robot is in MANUAL" if self.phase == "MANUAL" else "no target has been accepted"
-                return out + [self._status("MOVE_TO_TARGET", igtl.STATUS_NOT_READY, "MOVE_TO_TARGET", why)]
+                yield self._status("MOVE_TO_TARGET", igtl.STATUS_NOT_READY, "MOVE_TO_TARGET", why)
+                return
             self.phase = phase
             self.robot.move_to(self.target_q)
             self.moving = True
             self._fault_reported = False
             self._last_position_s = -np.inf
-            return out
+            return
         # any other phase ends a move: hold where the robot is
         if self.moving:
             self.robot.hold()
@@ -167,17 +187,16 @@ class ProtocolSession:
         self.phase = phase
         if phase == "START_UP":
             up = self.robot.start_up()
-            out.append(self._status("START_UP", igtl.STATUS_OK if up else igtl.STATUS_NOT_READY, "START_UP",
-                                    "" if up else "the hardware is not ready"))
+            yield self._status("START_UP", igtl.STATUS_OK if up else igtl.STATUS_NOT_READY, "START_UP",
+                               "" if up else "the hardware is not ready")
         elif phase == "MANUAL":
             self.robot.hold()
-            out.append(self._status("MANUAL", igtl.STATUS_OK, "MANUAL"))
+            yield self._status("MANUAL", igtl.STATUS_OK, "MANUAL")
         elif phase == "TARGETING":
             if self.calibration is None:
-                out.append(self._status("TARGETING", igtl.STATUS_NOT_READY, "TARGETING", "no valid calibration received"))
+                yield self._status("TARGETING", igtl.STATUS_NOT_READY, "TARGETING", "no valid calibration received")
             else:
-                out.append(self._status("TARGETING", igtl.STATUS_OK, "TARGETING"))
-        return out
+                yield self._status("TARGETING", igtl.STATUS_OK, "TARGETING")
 
     def _calibration(self, number: str, matrix) -> list[igtl.Message]:
         out = [igtl.Message("TRANSFORM", f"ACK_{number}", matrix)]
@@ -264,6 +283,12 @@ class RobotServer:
         finally:
             self.listener.close()
 
+    @staticmethod
+    def _send(conn: socket.socket, msg: igtl.Message) -> None:
+        conn.setblocking(True)
+        conn.sendall(igtl.encode(msg))
+        conn.setblocking(False)
+
     def _serve_client(self, conn: socket.socket, session: ProtocolSession) -> None:
         reader = igtl.MessageReader()
         conn.setblocking(False)
@@ -279,12 +304,11 @@ class RobotServer:
                     if not data:
                         break
                     for msg in reader.feed(data):
-                        replies += session.handle(msg)
+                        for r in session.handle_steps(msg):
+                            self._send(conn, r)
                 replies += session.poll(time.monotonic())
                 for r in replies:
-                    conn.setblocking(True)
-                    conn.sendall(igtl.encode(r))
-                    conn.setblocking(False)
+                    self._send(conn, r)
         except (BrokenPipeError, ConnectionResetError, OSError):
             pass
         finally:

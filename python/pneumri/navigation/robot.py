@@ -1,0 +1,241 @@
+"""Robot files, and the `Robot` that drives the real-time loop (`pneumri serve`).
+
+A robot file (TOML, robots/*.toml) composes axes; each axis is a rig (a built-in rig
+name or a path, the rig file unchanged) plus its unit direction in the robot frame:
+
+    name = "desai2011"
+    origin_m = [0.0, 0.0, 0.0]       # the robot point when every axis is at q = 0
+    tip_offset_m = [0.0, 0.0, 0.0]   # needle tip relative to the robot point
+    [[axis]]
+    rig = "desai2011"
+    direction = [0.0, 0.0, 1.0]
+
+An axis's position q is its rig's piston position (q = 0 at the retracted stop); its
+allowed range is the rig's soft limits (`hardware.safety`), the range the loop's
+supervisor enforces. `RtRobot` runs one real-time loop (`_core.rt_start`) whose
+setpoint the protocol writes at run time; it supports robots of one axis.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pneumri.errors import InputError
+from pneumri.navigation.kinematics import CartesianRobot
+from pneumri.navigation.server import RobotState
+
+#: the shipped robot files
+ROBOTS_DIR = Path(__file__).resolve().parents[3] / "robots"
+#: how long START_UP waits for the loop's first tick [s] (a self-started virtual
+#: rig answers within ~0.1 s; the protocol allows a status within 5 s)
+START_TIMEOUT_S = 4.0
+
+
+def builtin_robot_names() -> list[str]:
+    return sorted(p.stem for p in ROBOTS_DIR.glob("*.toml"))
+
+
+@dataclass(frozen=True)
+class RobotFile:
+    name: str
+    origin_m: np.ndarray
+    tip_offset_m: np.ndarray
+    #: the rig of each axis (pneumri.rig.Rig)
+    rigs: tuple
+    #: unit direction of each axis, rows
+    directions: np.ndarray
+
+    def kinematics(self) -> CartesianRobot:
+        from pneumri import _core
+
+        limits = np.array([_core.rt_soft_limits(r._rig) for r in self.rigs])
+        return CartesianRobot(self.origin_m, self.tip_offset_m, self.directions, limits)
+
+
+def _vector(data: dict, key: str, where: str) -> np.ndarray:
+    v = data.get(key)
+    if not (isinstance(v, list) and len(v) == 3 and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)):
+        raise InputError(f"{where}{key}: got {v!r}; allowed: three numbers [x, y, z]")
+    a = np.array(v, dtype=float)
+    if not np.all(np.isfinite(a)):
+        raise InputError(f"{where}{key}: got {v!r}; allowed: finite numbers")
+    return a
+
+
+def load_robot(name_or_path: str, overrides: list[str] = ()) -> RobotFile:
+    """A built-in robot (`desai2011`) or a robot TOML file; `overrides` are
+    ``axis.N.KEY=VALUE`` (N from 0) applied to axis N's rig."""
+    from pneumri.rig import load_rig
+
+    path = ROBOTS_DIR / f"{name_or_path}.toml" if name_or_path in builtin_robot_names() else Path(name_or_path)
+    if not path.is_file():
+        raise InputError(f"--robot: got {name_or_path!r}; allowed: a built-in robot ({', '.join(builtin_robot_names())}) or a path to a robot TOML file")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise InputError(f"--robot {name_or_path}: cannot read the robot file: {exc}") from None
+    unknown = set(data) - {"name", "origin_m", "tip_offset_m", "axis"}
+    if unknown:
+        raise InputError(f"--robot {name_or_path}: unknown key(s) {', '.join(sorted(unknown))}; allowed: name, origin_m, tip_offset_m, [[axis]]")
+    name = data.get("name", path.stem)
+    if not isinstance(name, str) or not name:
+        raise InputError(f"--robot {name_or_path}: name: got {name!r}; allowed: a non-empty string")
+    axes = data.get("axis")
+    if not (isinstance(axes, list) and axes and all(isinstance(a, dict) for a in axes)):
+        raise InputError(f"--robot {name_or_path}: [[axis]]: got {axes!r}; allowed: one or more [[axis]] tables with rig and direction")
+    per_axis: dict[int, list[str]] = {}
+    for spec in overrides:
+        key, sep, value = spec.partition("=")
+        parts = key.split(".", 2)
+        if not (sep and len(parts) == 3 and parts[0] == "axis" and parts[1].isdigit() and int(parts[1]) < len(axes) and parts[2]):
+            raise InputError(f"--set: got {spec!r}; allowed: axis.N.KEY=VALUE with N an axis index 0..{len(axes) - 1} and KEY a rig key")
+        per_axis.setdefault(int(parts[1]), []).append(f"{parts[2]}={value}")
+    rigs, directions = [], []
+    base = path.parent
+    for i, a in enumerate(axes):
+        where = f"--robot {name_or_path}: axis {i}: "
+        bad = set(a) - {"rig", "direction"}
+        if bad:
+            raise InputError(f"{where}unknown key(s) {', '.join(sorted(bad))}; allowed: rig, direction")
+        rig_name = a.get("rig")
+        if not isinstance(rig_name, str):
+            raise InputError(f"{where}rig: got {rig_name!r}; allowed: a built-in rig name or a path to a rig TOML file")
+        from pneumri import _core
+
+        if rig_name not in _core.Rig.builtin_names() and not os.path.isabs(rig_name):
+            rig_name = str(base / rig_name)
+        rigs.append(load_rig(rig_name, per_axis.get(i, [])))
+        d = _vector(a, "direction", where)
+        if abs(np.linalg.norm(d) - 1.0) > 1e-6:
+            raise InputError(f"{where}direction: got {d.tolist()} (norm {np.linalg.norm(d):.6f}); allowed: a unit vector")
+        directions.append(d / np.linalg.norm(d))
+    return RobotFile(name, _vector(data, "origin_m", f"--robot {name_or_path}: "), _vector(data, "tip_offset_m", f"--robot {name_or_path}: "),
+                     tuple(rigs), np.array(directions))
+
+
+class RtRobot:
+    """The real-time loop of a 1-axis robot behind the protocol's `Robot` interface.
+
+    start_up: brings the backend up (the virtual backend: a virtual rig process started
+    for it, as `pneumri run` does) and starts the loop, holding where the axis is;
+    move_to: the axis setpoint; hold: setpoint := measured position (in the loop);
+    emergency: the supervisor's safe state at the next tick (an operator stop); a
+    supervisor fault shows as `RobotState.fault`. A START_UP after the loop has ended
+    (an emergency, a fault) starts a new loop; its log gets a numbered name."""
+
+    def __init__(self, robot: RobotFile, *, backend: str = "virtual", controller: str = "smc1",
+                 controller_overrides: list[str] = (), log: str | None = None):
+        from pneumri.controllers import load_controller
+
+        if len(robot.rigs) != 1:
+            raise InputError(f"--robot {robot.name}: {len(robot.rigs)} axes; allowed: `pneumri serve` drives robots of one axis")
+        self.robot = robot
+        self.kinematics = robot.kinematics()
+        self.backend = backend
+        self.controller_name = controller
+        self.controller = load_controller(controller, list(controller_overrides))
+        self.log = log
+        self.logs: list[str] = []
+        self.reports: list[dict] = []
+        self._run = None
+        self._rig_proc = None
+        self._rig_address = None
+
+    # -- lifecycle -----------------------------------------------------------------------------
+    def _log_path(self) -> str | None:
+        if self.log is None:
+            return None
+        if not self.logs:
+            return self.log
+        p = Path(self.log)
+        return str(p.with_name(f"{p.stem}.{len(self.logs) + 1}{p.suffix}"))
+
+    def start_up(self) -> bool:
+        from pneumri import _core
+        from pneumri.rt.cli import start_virtual_rig
+
+        if self._run is not None and not self._run.state()["ended"]:
+            return True
+        self._end_run()
+        rig = self.robot.rigs[0]
+        try:
+            if self.backend == "virtual":
+                self._rig_proc, self._rig_address, _ = start_virtual_rig(rig)
+            log = self._log_path()
+            self._run = _core.rt_start(rig._rig, self.controller._cfg, backend=self.backend, address=self._rig_address,
+                                       log=log, controller_name=self.controller_name)
+            if log is not None:
+                self.logs.append(log)
+        except Exception as exc:  # the hardware is missing: START_UP answers 13
+            self.start_error = str(exc)
+            self._end_run()
+            return False
+        end = time.monotonic() + START_TIMEOUT_S
+        while time.monotonic() < end:
+            s = self._run.state()
+            if s["running"] and s["fault"] is None:
+                return True
+            if s["ended"] or s["fault"] is not None:
+                break
+            time.sleep(0.005)
+        self.start_error = self._run.state()["fault_message"] or "the loop did not start"
+        self._end_run()
+        return False
+
+    def _end_run(self) -> None:
+        from pneumri.rt.cli import stop_virtual_rig
+
+        if self._run is not None:
+            try:
+                report = self._run.finish()
+                if report is not None:
+                    self.reports.append(report)
+            except Exception as exc:
+                self.reports.append({"error": str(exc)})
+            self._run = None
+        if self._rig_proc is not None:
+            stop_virtual_rig(self._rig_proc, self._rig_address, "")
+            self._rig_proc = self._rig_address = None
+
+    def stop_signalled(self) -> bool:
+        """SIGINT/SIGTERM arrived while the loop ran (the loop's handler took it: an
+        operator stop, the safe state); the server should end too."""
+        if self._run is None:
+            return False
+        return bool(self._run.state()["stop_signalled"])
+
+    def close(self) -> None:
+        """Safe state, the loop ended, the virtual rig stopped."""
+        self._end_run()
+
+    # -- the protocol's Robot ----------------------------------------------------------------------
+    def move_to(self, q_m) -> None:
+        if self._run is not None:
+            self._run.set(float(np.asarray(q_m, dtype=float)[0]))
+
+    def hold(self) -> None:
+        if self._run is not None:
+            self._run.hold()
+
+    def emergency(self) -> None:
+        if self._run is not None:
+            self._run.emergency()
+
+    def state(self) -> RobotState:
+        if self._run is None:
+            return RobotState(np.zeros(1), False, "not_started: the hardware is not up (send START_UP)")
+        s = self._run.state()
+        q = s["position_m"]
+        q = np.array([q if np.isfinite(q) else 0.0])
+        fault = None
+        if s["fault"] is not None:
+            fault = s["fault_message"] or s["fault"]
+        elif s["ended"]:
+            fault = "ended: the real-time loop has ended"
+        return RobotState(q, bool(s["settled"]), fault)

@@ -1,0 +1,245 @@
+"""`pneumri serve` end to end: the real CLI process, the real-time loop on a self-started
+virtual rig, and a navigation client on the real TCP socket sending pyigtl-encoded
+commands (STATUS decoded by our reader)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pneumri.navigation import igtl
+
+pyigtl = pytest.importorskip("pyigtl")
+
+from test_navigation_protocol import Client  # noqa: E402  (the pyigtl client helper)
+
+#: a target the test controller reaches from the retracted stop to well within 0.1 mm
+#: on the virtual rig: 50 mm along the needle axis (robot frame)
+Q_TARGET_M = 0.050
+#: PID whose integral may exceed the breakaway friction (2.4 N over A1 + A2 = 6.3 kPa):
+#: it pushes the piston out of a rest off the setpoint, so it places the tip within 0.1 mm
+#: (the SMC controllers and the shipped PID, bounded at 6 kPa, rest up to ~0.3 mm off)
+CONTROLLER = ["--controller", "pid", "--controller-set", "integral_limit_pa=12000", "--controller-set", "ki_pa_per_m_s=1e7"]
+
+
+class Serve:
+    def __init__(self, tmp_path: Path, *extra: str):
+        self.log = tmp_path / "serve.mcap"
+        cmd = [sys.executable, "-m", "pneumri", "serve", "--robot", "desai2011", "--backend", "virtual",
+               *CONTROLLER, "--igtl-port", "0", "--log", str(self.log), *extra]
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        line = self.proc.stdout.readline()
+        assert " OpenIGTLink on " in line, (line, self.proc.stderr.read() if self.proc.poll() is not None else "")
+        host, port = line.strip().rsplit(" ", 1)[-1].rsplit(":", 1)
+        self.address = (host, int(port))
+
+    def rig_pid(self) -> int:
+        kids = Path(f"/proc/{self.proc.pid}/task/{self.proc.pid}/children").read_text().split()
+        assert len(kids) == 1, kids
+        return int(kids[0])
+
+    def close(self) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        try:
+            return self.proc.wait(timeout=15)
+        finally:
+            self.proc.stdout.close()
+            self.proc.stderr.close()
+
+
+@pytest.fixture
+def serve(tmp_path):
+    servers = []
+
+    def start(*extra):
+        s = Serve(tmp_path, *extra)
+        servers.append(s)
+        return s
+
+    yield start
+    for s in servers:
+        s.close()
+
+
+def _pose(translation_mm, rotation=np.eye(3)):
+    m = np.eye(4)
+    m[:3, :3] = rotation
+    m[:3, 3] = translation_mm
+    return m
+
+
+def _status(c, device, timeout=5.0):
+    t0 = time.monotonic()
+    m = c.until(lambda m: m.type == "STATUS" and m.device == device, timeout)
+    return m.content, time.monotonic() - t0
+
+
+def _command(c, n, phase):
+    t0 = time.monotonic()
+    c.send_cmd(n, phase)
+    ack = c.until(lambda m: m.device == f"ACK_{n:04d}")
+    assert ack.content == phase and time.monotonic() - t0 < 0.5
+    cur, _ = _status(c, "CURRENT_STATUS")
+    assert (cur.code, cur.error_name) == (1, phase)
+
+
+def _calibrate_and_target(c, cal, q_m=Q_TARGET_M):
+    _command(c, 10, "CALIBRATION")
+    c.send_tf("CLB_0010", cal)
+    assert np.allclose(c.until(lambda m: m.device == "ACK_0010").content, cal, atol=1e-4)
+    assert _status(c, "CALIBRATION")[0].code == 1
+    _command(c, 11, "TARGETING")
+    assert _status(c, "TARGETING")[0].code == 1
+    # the needle tip at q along +z of the robot frame, in the scanner
+    target = cal @ np.array([0.0, 0.0, q_m * 1e3, 1.0])
+    c.send_tf("TGT_0011", _pose(target[:3]))
+    assert _status(c, "TARGET")[0].code == 1
+    return target[:3]
+
+
+def _move(c, timeout=8.0):
+    """MOVE_TO_TARGET until arrival: (arrival status, positions while moving, final position)."""
+    _command(c, 20, "MOVE_TO_TARGET")
+    positions, times = [], [time.monotonic()]
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        m = c.until(lambda m: m.device in ("CURRENT_POSITION", "MOVE_TO_TARGET", "CURRENT_STATUS"))
+        times.append(time.monotonic())
+        if m.type == "STATUS":
+            return m.content, positions, c.until(lambda m: m.device == "CURRENT_POSITION") if m.content.code == 1 else None, np.diff(times)
+        positions.append(m.content[:3, 3])
+    raise AssertionError("no arrival in time")
+
+
+def test_normal_sequence_reaches_the_target_and_the_log_agrees(serve):
+    s = serve()
+    c = Client(s.address)
+    _command(c, 1, "START_UP")
+    st, dt = _status(c, "START_UP")
+    assert st.code == 1 and dt < 5
+    _command(c, 2, "PLANNING")
+    # identity first, then a rotated, translated calibration (the one used)
+    _calibrate_and_target(c, np.eye(4))
+    rot = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # robot z -> scanner R... a proper rotation
+    assert np.isclose(np.linalg.det(rot), 1.0)
+    cal = _pose([-40.0, 25.0, 110.0], rot)
+    target = _calibrate_and_target(c, cal)
+    arrival, positions, final, gaps = _move(c)
+    assert arrival.code == 1
+    assert len(positions) >= 3, "CURRENT_POSITION streamed while moving"
+    assert max(gaps) < 5.0
+    tip = final.content[:3, 3]
+    assert np.linalg.norm(tip - target) < 0.1, (tip, target)
+    for n, phase in enumerate(("MANUAL", "STOP", "EMERGENCY"), start=30):
+        _command(c, n, phase)
+        assert _status(c, phase)[0].code == 1
+    c.sock.close()
+    assert s.close() == 0
+    from pneumri.rt.log import load
+
+    log = load(s.log)
+    ticks = log.ticks
+    # the loop's last measured positions before the emergency: the reported tip, in the robot frame
+    x = np.array([t["position"] for t in ticks])
+    sup = np.array([t["supervisor"] for t in ticks])
+    at_rest = x[sup == 0][-1]
+    assert abs(at_rest * 1e3 - (np.linalg.solve(cal, np.append(tip, 1.0))[2])) < 0.013, "the log and CURRENT_POSITION disagree"
+    assert abs(at_rest - Q_TARGET_M) < 0.1e-3
+    assert log.faults and log.faults[0]["cause"] == "operator_stop", "EMERGENCY is the supervisor's safe state"
+
+
+def test_refusals_stop_emergency_and_malformed_messages(serve):
+    s = serve()
+    c = Client(s.address)
+    _command(c, 1, "START_UP")
+    assert _status(c, "START_UP")[0].code == 1
+    _command(c, 2, "TARGETING")
+    assert _status(c, "TARGETING")[0].code == 13, "targeting without calibration"
+    _command(c, 3, "MOVE_TO_TARGET")
+    assert _status(c, "MOVE_TO_TARGET")[0].code == 13, "move without a target"
+    _command(c, 4, "CALIBRATION")
+    c.send_tf("CLB_0004", np.diag([1.0, 1.0, 2.0, 1.0]))
+    assert _status(c, "CALIBRATION")[0].code == 10, "non-rigid calibration"
+    _command(c, 5, "CALIBRATION")
+    c.send_tf("CLB_0005", np.eye(4))
+    assert _status(c, "CALIBRATION")[0].code == 1
+    _command(c, 6, "TARGETING")
+    _status(c, "TARGETING")
+    c.send_tf("TGT_0006", _pose([0.0, 0.0, 5000.0]))
+    assert _status(c, "TARGET")[0].code == 10, "5 m away"
+    c.send_tf("TGT_0007", _pose([4.0, 0.0, 50.0]))
+    assert _status(c, "TARGET")[0].code == 10, "4 mm off the needle axis"
+    c.send_tf("TGT_0008", _pose([0.0, 0.0, 100.0]))
+    assert _status(c, "TARGET")[0].code == 1
+    _command(c, 9, "MANUAL")
+    _status(c, "MANUAL")
+    _command(c, 10, "MOVE_TO_TARGET")
+    assert _status(c, "MOVE_TO_TARGET")[0].code == 13, "move during MANUAL"
+    # malformed messages: a bad CRC on a MOVE_TO_TARGET, an unknown type, a truncated body
+    _command(c, 11, "PLANNING")
+    bad = bytearray(pyigtl.StringMessage("MOVE_TO_TARGET", device_name="CMD_0012").pack())
+    bad[-1] ^= 0x20
+    c.sock.sendall(bytes(bad))
+    assert _status(c, "CURRENT_STATUS")[0].code == igtl.STATUS_CHECKSUM_ERROR
+    unknown = bytearray(pyigtl.StringMessage("MOVE_TO_TARGET", device_name="CMD_0013").pack())
+    unknown[2:14] = b"FOO".ljust(12, b"\0")
+    c.sock.sendall(bytes(unknown))
+    assert _status(c, "CURRENT_STATUS")[0].code != 1
+    c.sock.sendall(igtl.encode(igtl.Message("GET_TRANS", "CURRENT_POSITION", None)))
+    still = c.until(lambda m: m.device == "CURRENT_POSITION").content[:3, 3]
+    time.sleep(0.5)
+    c.sock.sendall(igtl.encode(igtl.Message("GET_TRANS", "CURRENT_POSITION", None)))
+    assert np.allclose(c.until(lambda m: m.device == "CURRENT_POSITION").content[:3, 3], still, atol=0.03), "a malformed message moved the robot"
+    # STOP mid-move holds
+    _command(c, 14, "MOVE_TO_TARGET")
+    c.until(lambda m: m.device == "CURRENT_POSITION")
+    c.until(lambda m: m.device == "CURRENT_POSITION")
+    _command(c, 15, "STOP")
+    assert _status(c, "STOP")[0].code == 1
+    time.sleep(0.6)
+    c.sock.sendall(igtl.encode(igtl.Message("GET_TRANS", "CURRENT_POSITION", None)))
+    held = c.until(lambda m: m.device == "CURRENT_POSITION").content[:3, 3]
+    time.sleep(0.5)
+    c.sock.sendall(igtl.encode(igtl.Message("GET_TRANS", "CURRENT_POSITION", None)))
+    again = c.until(lambda m: m.device == "CURRENT_POSITION").content[:3, 3]
+    assert abs(again[2] - held[2]) < 0.1 and held[2] < 99.0, (held, again)
+    # EMERGENCY mid-move: the safe state at once
+    _command(c, 16, "MOVE_TO_TARGET")
+    c.until(lambda m: m.device == "CURRENT_POSITION")
+    _command(c, 17, "EMERGENCY")
+    assert _status(c, "EMERGENCY")[0].code == 1
+    c.sock.close()
+    assert s.close() == 0
+    from pneumri.rt.log import load
+
+    log = load(s.log)
+    assert [f["cause"] for f in log.faults] == ["operator_stop"]
+    assert log.ticks[-1]["supervisor"] != 0, "the loop ended in the safe state"
+
+
+def test_virtual_rig_killed_mid_move_is_a_hardware_failure(serve):
+    s = serve()
+    c = Client(s.address)
+    _command(c, 1, "START_UP")
+    assert _status(c, "START_UP")[0].code == 1
+    _calibrate_and_target(c, np.eye(4), 0.1)
+    _command(c, 20, "MOVE_TO_TARGET")
+    c.until(lambda m: m.device == "CURRENT_POSITION")
+    os.kill(s.rig_pid(), signal.SIGKILL)
+    m = c.until(lambda m: m.type == "STATUS" and m.content.code == 18, timeout=5.0)
+    assert m.device == "CURRENT_STATUS" and "comm" in m.content.text, m.content.text
+    c.sock.close()
+    assert s.close() == 0
+    from pneumri.rt.log import load
+
+    log = load(s.log)
+    assert log.faults and log.faults[0]["cause"] in ("comm_lost", "comm_timeout")
+    assert log.ticks[-1]["supervisor"] != 0, "the safe state after the fault"
