@@ -41,7 +41,8 @@ class Serve:
         self.address = (host, int(port))
 
     def rig_pid(self) -> int:
-        kids = Path(f"/proc/{self.proc.pid}/task/{self.proc.pid}/children").read_text().split()
+        # the rig is started by the server's thread: children are listed per thread
+        kids = [k for task in Path(f"/proc/{self.proc.pid}/task").iterdir() for k in (task / "children").read_text().split()]
         assert len(kids) == 1, kids
         return int(kids[0])
 
@@ -150,7 +151,7 @@ def test_normal_sequence_reaches_the_target_and_the_log_agrees(serve):
     # the loop's last measured positions before the emergency: the reported tip, in the robot frame
     x = np.array([t["position"] for t in ticks])
     sup = np.array([t["supervisor"] for t in ticks])
-    at_rest = x[sup == 0][-1]
+    at_rest = x[sup == "ok"][-1]
     assert abs(at_rest * 1e3 - (np.linalg.solve(cal, np.append(tip, 1.0))[2])) < 0.013, "the log and CURRENT_POSITION disagree"
     assert abs(at_rest - Q_TARGET_M) < 0.1e-3
     assert log.faults and log.faults[0]["cause"] == "operator_stop", "EMERGENCY is the supervisor's safe state"
@@ -204,7 +205,7 @@ def test_refusals_stop_emergency_and_malformed_messages(serve):
     c.until(lambda m: m.device == "CURRENT_POSITION")
     _command(c, 15, "STOP")
     assert _status(c, "STOP")[0].code == 1
-    time.sleep(0.6)
+    time.sleep(2.0)  # the hold's setpoint is where the piston was at STOP: it comes back from its overshoot
     c.sock.sendall(igtl.encode(igtl.Message("GET_TRANS", "CURRENT_POSITION", None)))
     held = c.until(lambda m: m.device == "CURRENT_POSITION").content[:3, 3]
     time.sleep(0.5)
@@ -222,7 +223,7 @@ def test_refusals_stop_emergency_and_malformed_messages(serve):
 
     log = load(s.log)
     assert [f["cause"] for f in log.faults] == ["operator_stop"]
-    assert log.ticks[-1]["supervisor"] != 0, "the loop ended in the safe state"
+    assert log.ticks[-1]["supervisor"] != "ok", "the loop ended in the safe state"
 
 
 def test_virtual_rig_killed_mid_move_is_a_hardware_failure(serve):
@@ -242,4 +243,4 @@ def test_virtual_rig_killed_mid_move_is_a_hardware_failure(serve):
 
     log = load(s.log)
     assert log.faults and log.faults[0]["cause"] in ("comm_lost", "comm_timeout")
-    assert log.ticks[-1]["supervisor"] != 0, "the safe state after the fault"
+    assert log.ticks[-1]["supervisor"] != "ok", "the safe state after the fault"
