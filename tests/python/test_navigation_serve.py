@@ -244,3 +244,52 @@ def test_virtual_rig_killed_mid_move_is_a_hardware_failure(serve):
     log = load(s.log)
     assert log.faults and log.faults[0]["cause"] in ("comm_lost", "comm_timeout")
     assert log.ticks[-1]["supervisor"] != "ok", "the safe state after the fault"
+
+
+def test_start_up_without_the_hardware_is_not_ready():
+    """The comedi backend on a machine without the card (or its library): START_UP -> 13."""
+    from pneumri.navigation.robot import RtRobot, load_robot
+    from pneumri.navigation.server import ProtocolSession
+
+    robot = RtRobot(load_robot("desai2011"), backend="comedi")
+    try:
+        r = ProtocolSession(robot).handle(igtl.Message("STRING", "CMD_0001", "START_UP"))
+        assert [(m.device, m.content.code) for m in r if m.type == "STATUS"][-1] == ("START_UP", 13)
+        assert "comedi" in robot.start_error.lower()
+        assert robot.state().fault is not None
+    finally:
+        robot.close()
+
+
+def test_robot_file_errors_name_the_field(tmp_path):
+    from pneumri.errors import InputError
+    from pneumri.navigation.robot import load_robot
+
+    k = load_robot("desai2011").kinematics()
+    # the needle along +z, q = 0 at the retracted stop, the rig's soft limits as range
+    assert np.allclose(k.directions, [[0.0, 0.0, 1.0]]) and k.limits_m[0, 0] == 0.0
+    assert np.isclose(k.limits_m[0, 1], 0.1524 - 0.002)
+    f = tmp_path / "r.toml"
+    for text, field in [
+        ('name = "x"\norigin_m = [0, 0]\ntip_offset_m = [0, 0, 0]\n[[axis]]\nrig = "desai2011"\ndirection = [0, 0, 1]\n', "origin_m"),
+        ('name = "x"\norigin_m = [0, 0, 0]\ntip_offset_m = [0, 0, 0]\n[[axis]]\nrig = "desai2011"\ndirection = [0, 0, 2]\n', "direction"),
+        ('name = "x"\norigin_m = [0, 0, 0]\ntip_offset_m = [0, 0, 0]\n', "[[axis]]"),
+        ('name = "x"\norigin_m = [0, 0, 0]\ntip_offset_m = [0, 0, 0]\nspeed = 1\n[[axis]]\nrig = "desai2011"\ndirection = [0, 0, 1]\n', "speed"),
+    ]:
+        f.write_text(text)
+        with pytest.raises(InputError, match=field.replace("[", r"\[")):
+            load_robot(str(f))
+    with pytest.raises(InputError, match="axis.N.KEY"):
+        load_robot("desai2011", ["axis.1.piston.mass_kg=1"])
+    assert load_robot("desai2011", ["axis.0.piston.mass_kg=0.8"]).rigs[0]["piston.mass_kg"] == 0.8
+
+
+def test_serve_input_errors_exit_2(tmp_path):
+    existing = tmp_path / "run.mcap"
+    existing.write_bytes(b"keep")
+    for flags, text in [(["--robot", "nope"], "--robot"), (["--reach-tolerance-mm", "-1"], "--reach-tolerance-mm"),
+                        (["--igtl-port", "70000"], "--igtl-port"), (["--log", str(existing)], "--log"),
+                        (["--controller", "nope"], "controller")]:
+        r = subprocess.run([sys.executable, "-m", "pneumri", "serve", *flags], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2 and text in r.stderr and "Traceback" not in r.stderr, (flags, r.stderr)
+    assert existing.read_bytes() == b"keep"

@@ -185,6 +185,11 @@ class RtRobot:
                 break
             time.sleep(0.005)
         self.start_error = self._run.state()["fault_message"] or "the loop did not start"
+        try:
+            self._run.finish()
+        except Exception as exc:  # why the run could not begin (e.g. no DAQ card or library)
+            self.start_error = str(exc)
+        self._run = None
         self._end_run()
         return False
 
