@@ -43,6 +43,7 @@ bench: build
 	$(PY) bench/bench_pi.py
 	$(PY) bench/bench_rt_jitter.py --seconds 10
 	$(PY) bench/bench_identify.py
+	$(PY) bench/bench_igtl.py
 
 clean:
 	rm -rf $(VENV) target demo

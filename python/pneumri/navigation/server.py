@@ -291,6 +291,9 @@ class RobotServer:
 
     def _serve_client(self, conn: socket.socket, session: ProtocolSession) -> None:
         reader = igtl.MessageReader()
+        # replies are several small messages: without TCP_NODELAY, Nagle's algorithm holds each
+        # one until the client's (delayed, ~40 ms) ACK of the previous one
+        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         conn.setblocking(False)
         try:
             while not self._stop:
