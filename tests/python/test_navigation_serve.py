@@ -155,6 +155,10 @@ def test_normal_sequence_reaches_the_target_and_the_log_agrees(serve):
     assert abs(at_rest * 1e3 - (np.linalg.solve(cal, np.append(tip, 1.0))[2])) < 0.013, "the log and CURRENT_POSITION disagree"
     assert abs(at_rest - Q_TARGET_M) < 0.1e-3
     assert log.faults and log.faults[0]["cause"] == "operator_stop", "EMERGENCY is the supervisor's safe state"
+    from pneumri.rt.log import summary
+
+    # no profile end: the run was to last until stopped, so every tick was expected
+    assert summary(s.log)["expected_ticks"] == log.end["ticks"] == len(ticks)
 
 
 def test_refusals_stop_emergency_and_malformed_messages(serve):

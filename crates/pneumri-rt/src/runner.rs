@@ -491,6 +491,10 @@ fn run_loop(
         let _ = hw.write_safe(&vent_cmd);
     }
     end.fault = fault.is_some();
+    if live.is_some() {
+        // no profile end: the run was to last until it was stopped
+        end.expected_ticks = end.ticks;
+    }
     let _ = tx.push(LogItem::End(end));
     LoopOut { end, fault, t: t_all, x: x_all, periods, duration_s }
 }

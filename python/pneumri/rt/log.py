@@ -144,6 +144,9 @@ def summary(path: str | os.PathLike) -> dict[str, Any]:
     prof = log.run.get("profile", {})
     end_s = float(prof.get("end_s", 0.0))
     expected = int(np.floor(end_s * float(log.run.get("rate_hz", 500.0)) + 1e-9)) + 1 if prof else None
+    if prof and end_s == 0.0 and log.end and log.end.get("expected_ticks") is not None:
+        # live setpoints (`pneumri serve`): no profile end, the run lasted until it was stopped
+        expected = int(log.end["expected_ticks"])
     steps: list[dict[str, Any]] = []
     if prof and ok:
         seg = []
