@@ -1,6 +1,6 @@
 """The `precision` controller (issue 11) from Python and the command line: a
 built-in like the others, on the virtual rig in real time, and on the stress
-rig once that rig is built in. One encoder count is 12.7 um."""
+rig (desai2011-stress: LuGre friction, valve dead band and hysteresis, noise). One encoder count is 12.7 um."""
 
 from __future__ import annotations
 
@@ -10,7 +10,6 @@ import sys
 import pytest
 
 import pneumri
-from pneumri import _core
 from pneumri.rt.cli import run
 
 COUNT_MM = 12.7e-3
@@ -45,7 +44,6 @@ def test_precision_on_the_virtual_rig_in_real_time_ends_within_two_counts(tmp_pa
     assert ok[-1]["metrics"]["max_final_error_m"] * 1e3 <= 2 * COUNT_MM * 1.001, ok[-1]["metrics"]
 
 
-@pytest.mark.skipif("desai2011-stress" not in _core.Rig.builtin_names(), reason="desai2011-stress is not a built-in rig yet (the stress branch of issue 11 adds it)")
 def test_precision_on_the_stress_rig():
     m = pneumri.simulate("desai2011-stress", "precision", "fig6").metrics().to_dict()
     assert m["max_final_error_mm"] <= 0.040, m
