@@ -297,3 +297,43 @@ def test_serve_input_errors_exit_2(tmp_path):
         r = subprocess.run([sys.executable, "-m", "pneumri", "serve", *flags], capture_output=True, text=True, timeout=60)
         assert r.returncode == 2 and text in r.stderr and "Traceback" not in r.stderr, (flags, r.stderr)
     assert existing.read_bytes() == b"keep"
+
+
+def test_serve_streams_the_loop_live_to_foxglove(serve):
+    """`serve --live`: the loop a START_UP starts streams its log channels over the
+    Foxglove WebSocket protocol, as `pneumri run --live` does (the same client as
+    test_live.py's: it subscribes to every channel and keeps what arrives)."""
+    from test_live import Client as LiveClient
+
+    s = serve("--live", "127.0.0.1:0")
+    c = Client(s.address)
+    _command(c, 1, "START_UP")
+    assert _status(c, "START_UP")[0].code == 1
+    url = None
+    deadline = time.monotonic() + 10
+    while url is None and time.monotonic() < deadline:
+        line = s.proc.stderr.readline()
+        if line.startswith("live view: "):
+            url = line.split()[2]
+    assert url and url.startswith("ws://127.0.0.1:"), url
+    viewer = LiveClient(url)
+    viewer.start()
+    assert viewer.subscribed.wait(10)
+    time.sleep(1.0)
+    _command(c, 2, "EMERGENCY")  # ends the loop, and with it the live server
+    viewer.join(15)
+    assert viewer.error is None, viewer.error
+    topics = [t for t, _, _ in viewer.messages]
+    assert topics.count("/pneumri/run") == 1  # the late viewer gets the run record on subscribing
+    ticks = [m for t, _, m in viewer.messages if t == "/pneumri/tick"]
+    assert len(ticks) > 100  # about 1 s of 500 Hz ticks
+    assert all(abs(m["setpoint"] - ticks[0]["setpoint"]) < 1e-9 for m in ticks[:10])
+    # ticks arrive in order, with times that never decrease
+    times = [lt for t, lt, _ in viewer.messages if t == "/pneumri/tick"]
+    assert times == sorted(times)
+
+
+def test_serve_refuses_a_bad_live_address(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "pneumri", "serve", "--live", "127.0.0.1:99999", "--igtl-port", "0"],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "--live" in out.stderr, out.stderr

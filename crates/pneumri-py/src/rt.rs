@@ -103,8 +103,9 @@ pub struct PyLiveRun {
 /// Starts the loop on `rig` with live setpoints (initially: hold where the
 /// axis is); returns at once with a `LiveRun`.
 #[pyfunction]
-#[pyo3(signature = (rig, controller, *, backend=None, address=None, log=None, controller_name=None))]
-fn rt_start(rig: &PyRig, controller: &PyControllerConfig, backend: Option<&str>, address: Option<String>, log: Option<PathBuf>, controller_name: Option<String>) -> PyResult<PyLiveRun> {
+#[pyo3(signature = (rig, controller, *, backend=None, address=None, log=None, controller_name=None, live=None))]
+#[allow(clippy::too_many_arguments)]
+fn rt_start(rig: &PyRig, controller: &PyControllerConfig, backend: Option<&str>, address: Option<String>, log: Option<PathBuf>, controller_name: Option<String>, live: Option<String>) -> PyResult<PyLiveRun> {
     let r = rig.inner.clone();
     let settings = pneumri_rt::RtSettings::from_rig(&r).map_err(rt_err)?;
     // the profile is only the log's record of the start: hold at the retracted soft limit
@@ -118,6 +119,7 @@ fn rt_start(rig: &PyRig, controller: &PyControllerConfig, backend: Option<&str>,
     }
     opts.address = address;
     opts.log_path = log;
+    opts.live = live;
     let live = Arc::new(LiveSetpoint::default());
     opts.live_setpoint = Some(live.clone());
     let stop = opts.stop.clone();

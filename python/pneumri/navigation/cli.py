@@ -24,7 +24,15 @@ def register(sub) -> None:
     p.add_argument("--reach-tolerance-mm", type=float, default=0.5, help="the part of a target no axis can reach that is still accepted [mm] (default: 0.5)")
     p.add_argument("--log", help="MCAP log file of the real-time loop (a START_UP after an emergency writes NAME.2.mcap, ...)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --log file")
+    p.add_argument("--live", metavar="[HOST:]PORT", help="stream the loop's log channels to the Foxglove app while it runs, as `pneumri run --live` (HOST default 127.0.0.1; PORT 0: a free one; the URL goes to stderr at each START_UP); docs/rt.md")
     p.set_defaults(func=cmd_serve)
+
+
+def _check_live(spec: str) -> None:
+    """`--live [HOST:]PORT`, checked before anything starts (the loop's own check comes only at START_UP)."""
+    host, _, port = spec.rpartition(":")
+    if not port.isdigit() or not (0 <= int(port) <= 65535) or (spec.count(":") > 1 and not host.startswith("[")):
+        raise InputError(f"--live: got {spec!r}; allowed: [HOST:]PORT with PORT 0..65535 (0: a free one), e.g. 8765 or 127.0.0.1:8765")
 
 
 def cmd_serve(args) -> int:
@@ -38,8 +46,10 @@ def cmd_serve(args) -> int:
     _checks.finite("--reach-tolerance-mm", args.reach_tolerance_mm, 0.0, REACH_TOLERANCE_MM_MAX, unit="mm")
     if args.log is not None:
         check_output_file(args.log, args.overwrite, "--log")
+    if args.live is not None:
+        _check_live(args.live)
     robot = RtRobot(load_robot(args.robot, args.overrides), backend=args.backend, controller=args.controller,
-                    controller_overrides=args.controller_overrides, log=args.log)
+                    controller_overrides=args.controller_overrides, log=args.log, live=args.live)
     try:
         server = RobotServer(robot, host=args.host, port=args.igtl_port, reach_tolerance_m=args.reach_tolerance_mm * 1e-3)
     except OSError as exc:

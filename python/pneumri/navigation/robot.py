@@ -130,7 +130,7 @@ class RtRobot:
     (an emergency, a fault) starts a new loop; its log gets a numbered name."""
 
     def __init__(self, robot: RobotFile, *, backend: str = "virtual", controller: str = "smc1",
-                 controller_overrides: list[str] = (), log: str | None = None):
+                 controller_overrides: list[str] = (), log: str | None = None, live: str | None = None):
         from pneumri.controllers import load_controller
 
         if len(robot.rigs) != 1:
@@ -141,6 +141,8 @@ class RtRobot:
         self.controller_name = controller
         self.controller = load_controller(controller, list(controller_overrides))
         self.log = log
+        #: the Foxglove live view of each loop, `[HOST:]PORT` (None: none)
+        self.live = live
         self.logs: list[str] = []
         self.reports: list[dict] = []
         self._run = None
@@ -169,7 +171,7 @@ class RtRobot:
                 self._rig_proc, self._rig_address, _ = start_virtual_rig(rig)
             log = self._log_path()
             self._run = _core.rt_start(rig._rig, self.controller._cfg, backend=self.backend, address=self._rig_address,
-                                       log=log, controller_name=self.controller_name)
+                                       log=log, controller_name=self.controller_name, live=self.live)
             if log is not None:
                 self.logs.append(log)
         except Exception as exc:  # the hardware is missing: START_UP answers 13
