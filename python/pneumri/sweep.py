@@ -192,7 +192,8 @@ def run_chunk(spec: SweepSpec, chunk: int) -> list[dict[str, Any]]:
     rows = []
     for name, toml in spec.controllers:
         cfg = _core.ControllerConfig(toml, [])
-        results = _core.simulate_batch_known(plants, nominal._rig, cfg, profile, True)
+        # metrics only: the core measures the true final error beside the encoder's (no traces kept)
+        results = _core.simulate_batch_known(plants, nominal._rig, cfg, profile, False)
         for d, res in zip(draws, results):
             rows.append({"rig_index": d.index, "case": d.kind, "controller": name,
                          **_factor_columns(d), **_run_row(res, count_m)})
@@ -208,18 +209,9 @@ def _factor_columns(d: RigDraw) -> dict[str, float]:
 
 def _run_row(res: dict, count_m: float) -> dict[str, Any]:
     """One run's worst step: measured (encoder) and true final error, p2p, at rest, time into ±0.1 mm."""
-    sig, m = res["signals"], res["metrics"]
-    t, x_true = np.asarray(sig["t"]), np.asarray(sig["position_true"])
-    worst_true = 0.0
-    fine = []
-    for s in m["steps"]:
-        nxt = [q["t_start_s"] for q in m["steps"] if q["t_start_s"] > s["t_start_s"]]
-        lo = np.searchsorted(t, s["t_start_s"], side="left")
-        hi = np.searchsorted(t, min(nxt) if nxt else math.inf, side="left")
-        if hi > lo:  # the true position at the segment's last sample, as metrics.rs takes the measured one
-            worst_true = max(worst_true, abs(float(x_true[hi - 1]) - s["to_m"]))
-        fine.append(s["settling_time_fine_s"] if s["settling_time_fine_s"] is not None else math.nan)
-    err = m["max_final_error_m"]
+    m = res["metrics"]
+    fine = [s["settling_time_fine_s"] if s["settling_time_fine_s"] is not None else math.nan for s in m["steps"]]
+    err, worst_true = m["max_final_error_m"], m["max_final_error_true_m"]
     fine_arr = np.asarray(fine, float)
     return {
         "final_error_um": err * 1e6,
