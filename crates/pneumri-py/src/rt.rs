@@ -51,7 +51,28 @@ fn rt_run<'py>(
     live: Option<String>,
     lockstep: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let mut opts = RunOptions::new(rig.inner.clone(), controller.inner, profile.inner.clone());
+    let mut opts = run_options(rig.inner.clone(), controller, profile.inner.clone(), backend, address, log, controller_name, live)?;
+    opts.duration_s = duration_s;
+    opts.status = status;
+    opts.lockstep = lockstep;
+    opts.stop = Arc::new(AtomicBool::new(false));
+    let report = py.detach(|| pneumri_rt::run(opts)).map_err(rt_err)?;
+    report_dict(py, report)
+}
+
+/// The options `rt_run` and `rt_start` share: backend, virtual-rig address, log, name, live view.
+#[allow(clippy::too_many_arguments)]
+fn run_options(
+    rig: pneumri_core::Rig,
+    controller: &PyControllerConfig,
+    profile: Profile,
+    backend: Option<&str>,
+    address: Option<String>,
+    log: Option<PathBuf>,
+    controller_name: Option<String>,
+    live: Option<String>,
+) -> PyResult<RunOptions> {
+    let mut opts = RunOptions::new(rig, controller.inner, profile);
     if let Some(b) = backend {
         opts.backend = Some(Backend::parse(b).map_err(|e| rt_err(e.into()))?);
     }
@@ -60,13 +81,8 @@ fn rt_run<'py>(
     }
     opts.address = address;
     opts.log_path = log;
-    opts.duration_s = duration_s;
-    opts.status = status;
     opts.live = live;
-    opts.lockstep = lockstep;
-    opts.stop = Arc::new(AtomicBool::new(false));
-    let report = py.detach(|| pneumri_rt::run(opts)).map_err(rt_err)?;
-    report_dict(py, report)
+    Ok(opts)
 }
 
 fn report_dict(py: Python<'_>, report: pneumri_rt::RunReport) -> PyResult<Bound<'_, PyDict>> {
@@ -110,16 +126,7 @@ fn rt_start(rig: &PyRig, controller: &PyControllerConfig, backend: Option<&str>,
     let settings = pneumri_rt::RtSettings::from_rig(&r).map_err(rt_err)?;
     // the profile is only the log's record of the start: hold at the retracted soft limit
     let profile = Profile { name: "live setpoints (pneumri serve)".into(), initial_m: settings.safety.soft_min_m, steps: vec![], end_s: 0.0 };
-    let mut opts = RunOptions::new(r, controller.inner, profile);
-    if let Some(b) = backend {
-        opts.backend = Some(Backend::parse(b).map_err(|e| rt_err(e.into()))?);
-    }
-    if let Some(n) = controller_name {
-        opts.controller_name = n;
-    }
-    opts.address = address;
-    opts.log_path = log;
-    opts.live = live;
+    let mut opts = run_options(r, controller, profile, backend, address, log, controller_name, live)?;
     let live = Arc::new(LiveSetpoint::default());
     opts.live_setpoint = Some(live.clone());
     let stop = opts.stop.clone();
