@@ -104,6 +104,21 @@ pub struct Plant {
     pub rod_dead_volume_m3: f64,
     /// what both channels' lines share (cascade, delay, substep decays, atmosphere)
     pub lines: LineConstants,
+    /// fixed substeps, or stepping over provably stuck stretches (`simulation.stepping`)
+    pub stepping: Stepping,
+}
+
+/// How the plant integrates a control period (`simulation.stepping`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Stepping {
+    /// stuck stretches of the foptd plant in one exact step each, the same
+    /// trace as `fixed` (encoder counts equal, pressures to rounding;
+    /// `Plant::advance_period`); every other substep as `fixed`
+    #[default]
+    Event,
+    /// every substep integrated, bit for bit the reference trace
+    Fixed,
 }
 
 /// State of the piston [SI].
@@ -287,11 +302,193 @@ impl Plant {
         s.t_s = t1;
     }
 
+    /// Whether `advance_period` may step over stuck stretches: event stepping
+    /// on the foptd line with Karnopp friction and no pressure noise. LuGre
+    /// moves while "stuck" (presliding), the distributed line's chamber
+    /// pressure is no closed form, and noise is a new draw every substep.
+    #[inline]
+    pub fn steps_over_sticking(&self) -> bool {
+        self.stepping == Stepping::Event
+            && self.line_model == LineModel::Foptd
+            && self.friction_model == FrictionModel::Stribeck
+            && self.pressure_noise_pa == 0.0
+    }
+
+    /// Advances the plant by one control period (`substeps` substeps) with
+    /// nothing outside it changing within the period (no external force to
+    /// follow). With `steps_over_sticking`, every stretch in which the slider
+    /// provably stays stuck is taken in one exact step (`stuck_substeps`),
+    /// never across a substep where a delayed command change reaches a line;
+    /// the rest substep by substep. The trace is that of `substeps` × `step`.
+    /// Returns how many substeps were integrated one by one.
+    pub fn advance_period(&self, s: &mut PlantState) -> u64 {
+        let end = s.substep + self.substeps as u64;
+        if !self.steps_over_sticking() {
+            while s.substep < end {
+                self.step(s);
+            }
+            return self.substeps as u64;
+        }
+        let mut single = 0;
+        // after a stretch that could not be proven stuck, substep until the
+        // inputs change (a delayed command change) instead of trying again every substep
+        let mut unproven = false;
+        while s.substep < end {
+            let before_change = self.substeps_before_command_change(s).min(end - s.substep);
+            if before_change == 0 {
+                self.step(s);
+                single += 1;
+                unproven = false;
+                continue;
+            }
+            if !unproven && s.piston.v_m_s == 0.0 {
+                let m = self.stuck_substeps(s, before_change);
+                if m > 0 {
+                    self.step_stuck(s, m);
+                    continue;
+                }
+                unproven = true;
+            }
+            self.step(s);
+            single += 1;
+        }
+        single
+    }
+
+    /// How many substeps from now no delayed command change reaches either
+    /// line in (as `FoptdLine::step` decides it: a change at te falls in the
+    /// substep ending at t1 when te ≤ t1 + 1e-9 h). u64::MAX without pending changes.
+    fn substeps_before_command_change(&self, s: &PlantState) -> u64 {
+        let h = self.dt_s;
+        let tol = 1e-9 * h;
+        let mut m = u64::MAX;
+        for ch in &s.channels {
+            let ChannelLine::Foptd(line) = &ch.line else { return 0 };
+            let Some((te, _)) = line.delay.next_before(f64::INFINITY) else { continue };
+            // the largest j with te > (substep + j) h + tol, found from an estimate
+            // and checked with the very expression the substep uses
+            let estimate = ((te - tol) / h).floor() - s.substep as f64;
+            let mut j = if estimate > 0.0 { estimate as u64 } else { 0 };
+            while j > 0 && !(te > (s.substep + j) as f64 * h + tol) {
+                j -= 1;
+            }
+            while te > (s.substep + j + 1) as f64 * h + tol {
+                j += 1;
+            }
+            m = m.min(j);
+        }
+        m
+    }
+
+    /// The longest stretch of at most `limit` substeps (halving from `limit`)
+    /// over which the resting slider provably stays stuck: the applied force
+    /// at the start of every substep stays inside the stick band, |F| ≤ the
+    /// static level. Under held commands each chamber pressure of the
+    /// cascade, eqs. (1) and (5), is u + E_v e^(−p_v t) + E_l e^(−p_l t), so
+    /// the force is C + a e^(−p_v t) + b e^(−p_l t): it has at most one
+    /// stationary point, and its extremes over [0, T] are at the ends or
+    /// there (`force_extremes`). A margin of 1e-9 of the force's terms covers
+    /// rounding. 0 when nothing can be proven (or the stick would start a new
+    /// breakaway draw, or the poles coincide).
+    fn stuck_substeps(&self, s: &PlantState, limit: u64) -> u64 {
+        if s.piston.v_m_s != 0.0 || (self.breakaway_spread != 0.0 && !s.friction.in_stick) {
+            return 0;
+        }
+        let c = &self.lines.cascade;
+        let (pv, pl, gv, gl) = (c.valve.pole_rad_s, c.line.pole_rad_s, c.valve.hf_gain, c.line.hf_gain);
+        if !((pl - pv).abs() > 1e-6 * pl.max(pv)) {
+            return 0;
+        }
+        let k = pl / (pl - pv);
+        // force = C + a e^(−pv t) + b e^(−pl t); `size` bounds its terms for the margin
+        let (mut cst, mut a, mut b) = (s.external_force_n, 0.0, 0.0);
+        let mut size = s.external_force_n.abs();
+        for (ch, area) in s.channels.iter().zip([self.cap_area_m2, -self.rod_side_area_m2]) {
+            let ChannelLine::Foptd(line) = &ch.line else { return 0 };
+            let u = line.delay.current;
+            let d = (1.0 - gv) * (line.lags.w_valve - u);
+            let e_valve = gl * d + (1.0 - gl) * k * d;
+            let e_line = (1.0 - gl) * (line.lags.w_line - u - k * d);
+            cst += area * u;
+            a += area * e_valve;
+            b += area * e_line;
+            size += area.abs() * (u.abs() + e_valve.abs() + e_line.abs());
+        }
+        let static_n = self.friction_factor(s.piston.x_m) * self.friction.static_level() * s.friction.breakaway_scale;
+        let band = static_n - 1e-9 * size;
+        let mut m = limit.min(self.substeps as u64);
+        while m >= 2 {
+            // the stick tests are at the starts of the m substeps: t = 0 … (m − 1) h
+            let (lo, hi) = force_extremes(cst, a, pv, b, pl, (m - 1) as f64 * self.dt_s);
+            if lo >= -band && hi <= band {
+                return m;
+            }
+            m /= 2;
+        }
+        0
+    }
+
+    /// `m` substeps of a stuck slider at once: nothing but the cascades
+    /// moves, and they take the very updates `step` gives them (the
+    /// substep's exact decays, in the same order), so the pressures are bit
+    /// for bit those of fixed substeps; the friction holds the force of the
+    /// last substep's start, as `step` leaves it. What is saved is the rest
+    /// of each substep: the force, the friction map, the stick test, the
+    /// delay queue.
+    fn step_stuck(&self, s: &mut PlantState, m: u64) {
+        let h = self.dt_s;
+        let cascade = &self.lines.cascade;
+        let [ChannelLine::Foptd(l1), ChannelLine::Foptd(l2)] = [&s.channels[0].line, &s.channels[1].line] else {
+            unreachable!("event stepping runs on the foptd line only (steps_over_sticking)")
+        };
+        let (u1, u2) = (l1.delay.current, l2.delay.current);
+        let (mut w1, mut w2) = (l1.lags, l2.lags);
+        for _ in 1..m {
+            cascade.advance_with(u1, &mut w1, h, self.substep_decay);
+            cascade.advance_with(u2, &mut w2, h, self.substep_decay);
+        }
+        for (ch, w) in s.channels.iter_mut().zip([w1, w2]) {
+            if let ChannelLine::Foptd(line) = &mut ch.line {
+                line.lags = w;
+            }
+        }
+        s.piston.friction_n = -self.applied_force(s);
+        s.piston.v_m_s = 0.0;
+        for (ch, u) in s.channels.iter_mut().zip([u1, u2]) {
+            if let ChannelLine::Foptd(line) = &mut ch.line {
+                cascade.advance_with(u, &mut line.lags, h, self.substep_decay);
+            }
+        }
+        s.substep += m;
+        s.t_s = s.substep as f64 * h;
+    }
+
     /// Encoder counts for the current position.
     #[inline]
     pub fn encoder_counts(&self, s: &PlantState) -> i64 {
         crate::daq::encoder_counts(s.piston.x_m, self.count_m)
     }
+}
+
+/// (min, max) over t ∈ [0, T] of f(t) = c + a e^(−p t) + b e^(−q t), p ≠ q:
+/// f′ = 0 where e^((q − p) t) = −b q / (a p), at most one point, so the
+/// extremes are among f(0), f(T) and f there.
+fn force_extremes(c: f64, a: f64, p: f64, b: f64, q: f64, t_end: f64) -> (f64, f64) {
+    let f = |t: f64| c + a * (-p * t).exp() + b * (-q * t).exp();
+    let (f0, f1) = (c + a + b, f(t_end));
+    let (mut lo, mut hi) = (f0.min(f1), f0.max(f1));
+    if a != 0.0 {
+        let ratio = -b * q / (a * p);
+        if ratio > 0.0 {
+            let t = ratio.ln() / (q - p);
+            if t > 0.0 && t < t_end {
+                let ft = f(t);
+                lo = lo.min(ft);
+                hi = hi.max(ft);
+            }
+        }
+    }
+    (lo, hi)
 }
 
 /// One substep of the piston under `force` (everything but friction) [N].

@@ -131,6 +131,9 @@ pub struct Simulation {
     /// the same seed gives bit-identical runs
     #[serde(default)]
     pub seed: u64,
+    /// "event" (stuck stretches in one exact step, the same trace) or "fixed" (every substep)
+    #[serde(default)]
+    pub stepping: crate::plant::Stepping,
 }
 
 
@@ -378,6 +381,7 @@ impl Plant {
             atmospheric_pa: rig.supply.atmospheric_pa,
             cap_dead_volume_m3: rig.cylinder.cap_dead_volume_m3,
             rod_dead_volume_m3: rig.cylinder.rod_dead_volume_m3,
+            stepping: rig.simulation.stepping,
         })
     }
 }

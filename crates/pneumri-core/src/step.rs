@@ -90,6 +90,11 @@ pub fn actuate(path: &CommandPath, nominal_pa: f64, u_pa: f64) -> Actuation {
 /// external force follows the piston after every substep.
 #[inline]
 pub fn advance(plant: &Plant, state: &mut PlantState, mut external: Option<&mut (dyn ExternalForce + '_)>) {
+    if external.is_none() {
+        // nothing to follow the piston: the plant may step over stuck stretches (`simulation.stepping`)
+        let _ = plant.advance_period(state);
+        return;
+    }
     for _ in 0..plant.substeps {
         plant.step(state);
         if let Some(ext) = external.as_mut() {

@@ -20,7 +20,9 @@ fn digest(samples: &[Sample]) -> u64 {
 }
 
 fn rig(overrides: &[(&str, &str)]) -> Rig {
-    let o: Vec<(String, String)> = overrides.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
+    let mut o: Vec<(String, String)> = overrides.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
+    // the reference path; event stepping is compared with it in tests/event_stepping.rs
+    o.push(("simulation.stepping".into(), "\"fixed\"".into()));
     Rig::builtin("desai2011", &o).unwrap().unwrap()
 }
 
