@@ -4,6 +4,10 @@ point on all cores.
 
     .venv/bin/python bench/bench_sim.py [--runs 1000]
 
+Every built-in controller and the stress rig are timed with event stepping
+(`simulation.stepping = "event"`, the default) and with fixed substeps, each
+against the plain-Python loop timed in the same run.
+
 The plain-Python loop is the fig6 protocol with SMC I on the paper's rig at the
 same 10 kHz substep: valve and line lags (exact exponential updates), the 26.5 ms
 delay as a ring buffer of commands, eq. (9) friction with a Karnopp stick test,
@@ -24,6 +28,7 @@ import time
 import numpy as np
 
 import pneumri
+from pneumri.controllers import builtin_controllers
 
 
 def plain_python_fig6(rig, ctl) -> np.ndarray:
@@ -133,6 +138,16 @@ t0 = time.perf_counter(); pneumri.simulate_batch(rigs, 'smc1', 'fig6'); print(ti
     return runs / wall
 
 
+def best_wall(rig, controller, profile: str = "fig6", repeats: int = 5) -> float:
+    """The best of `repeats` wall times of one `pneumri.simulate` run [s] (the machine is shared)."""
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        pneumri.simulate(rig, controller, profile)
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", type=int, default=1000, help="Monte Carlo parameter sets for the batch timing")
@@ -145,19 +160,23 @@ def main() -> None:
     t0 = time.perf_counter()
     x_py = plain_python_fig6(rig, ctl)
     t_py = time.perf_counter() - t0
-    best = math.inf
-    for _ in range(5):
-        t0 = time.perf_counter()
-        trace = pneumri.simulate(rig, cfg, "fig6")
-        best = min(best, time.perf_counter() - t0)
+    trace = pneumri.simulate(rig, cfg, "fig6")
     same = np.max(np.abs(trace["position"] - x_py))
-    print(f"fig6 + SMC I, 67 s simulated at 10 kHz substeps")
-    print(f"  plain Python loop : {t_py:8.3f} s  ({67.0 / t_py:8.1f}x real time)")
-    print(f"  pneumri.simulate  : {best:8.4f} s  ({67.0 / best:8.0f}x real time)")
-    print(f"  speed-up          : {t_py / best:8.0f}x")
+    print("fig6, 67 s simulated at 10 kHz substeps; one run, best of 5; simulation.stepping event (default) and fixed")
+    print(f"  plain Python loop, SMC I (filtered difference) : {t_py:8.3f} s  ({67.0 / t_py:8.1f}x real time)  = the reference")
     print(f"  (the loops agree to {np.max(np.abs(trace['position'][:1250] - x_py[:1250])) * 1e3:.3f} mm over the first 2.5 s (the start of the first step); later they part by"
           f" up to {same * 1e3:.1f} mm: this SMC I without the observer hunts, and a stick-slip limit cycle amplifies"
           f" the difference between the plain loop's Euler valve-to-line coupling and the core's exact one)")
+    cases = [("desai2011", "smc1 (filtered difference)", cfg)]
+    cases += [("desai2011", name, name) for name in builtin_controllers()]
+    cases += [("desai2011-stress", name, name) for name in ("smc1", "pid")]
+    print(f"  {'rig':17s} {'controller':27s} {'event':>9s} {'x real':>7s} {'x Python':>8s} {'fixed':>9s} {'x Python':>8s} {'event/fixed':>11s}")
+    for rig_name, label, controller in cases:
+        base = pneumri.load_rig(rig_name)
+        t_event = best_wall(base.with_overrides({"simulation.stepping": "event"}), controller)
+        t_fixed = best_wall(base.with_overrides({"simulation.stepping": "fixed"}), controller)
+        print(f"  {rig_name:17s} {label:27s} {t_event * 1e3:7.2f}ms {67.0 / t_event:7.0f} {t_py / t_event:8.0f} "
+              f"{t_fixed * 1e3:7.2f}ms {t_py / t_fixed:8.0f} {t_fixed / t_event:10.2f}x")
     r1 = batch_rate(args.runs, 1)
     r2 = batch_rate(args.runs, os.cpu_count() or 1)
     print(f"simulate_batch, {args.runs} Monte Carlo fig6 runs: {r1:.1f} runs/s on 1 thread, {r2:.1f} runs/s on {os.cpu_count()} -> scaling {r2 / r1:.2f}x")

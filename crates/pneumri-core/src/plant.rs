@@ -341,16 +341,20 @@ impl Plant {
                 unproven = false;
                 continue;
             }
-            if !unproven && s.piston.v_m_s == 0.0 {
-                let m = self.stuck_substeps(s, before_change);
-                if m > 0 {
-                    self.step_stuck(s, m);
-                    continue;
+            // a stretch under held commands
+            let stop = s.substep + before_change;
+            while s.substep < stop {
+                if !unproven && s.piston.v_m_s == 0.0 {
+                    let m = self.stuck_substeps(s, stop - s.substep);
+                    if m > 0 {
+                        self.step_stuck(s, m);
+                        continue;
+                    }
+                    unproven = true;
                 }
-                unproven = true;
+                self.step(s);
+                single += 1;
             }
-            self.step(s);
-            single += 1;
         }
         single
     }
@@ -387,7 +391,7 @@ impl Plant {
     /// cascade, eqs. (1) and (5), is u + E_v e^(−p_v t) + E_l e^(−p_l t), so
     /// the force is C + a e^(−p_v t) + b e^(−p_l t): it has at most one
     /// stationary point, and its extremes over [0, T] are at the ends or
-    /// there (`force_extremes`). A margin of 1e-9 of the force's terms covers
+    /// there (`force_extremes`; tried after a cheaper monotone bound). A margin of 1e-9 of the force's terms covers
     /// rounding. 0 when nothing can be proven (or the stick would start a new
     /// breakaway draw, or the poles coincide).
     fn stuck_substeps(&self, s: &PlantState, limit: u64) -> u64 {
@@ -418,7 +422,17 @@ impl Plant {
         let band = static_n - 1e-9 * size;
         let mut m = limit.min(self.substeps as u64);
         while m >= 2 {
-            // the stick tests are at the starts of the m substeps: t = 0 … (m − 1) h
+            // the stick tests are at the starts of the m substeps: t = 0 … (m − 1) h.
+            // First the cheap monotone bound: each exponential lies between its
+            // values at the ends (the decays of (m − 1) substeps as powers of the
+            // substep's, exact to a few ulps, well inside the margin) ...
+            let (ev, el) = (self.substep_decay.0.powi((m - 1) as i32), self.substep_decay.1.powi((m - 1) as i32));
+            let lo = cst + (a * ev).min(a) + (b * el).min(b);
+            let hi = cst + (a * ev).max(a) + (b * el).max(b);
+            if lo >= -band && hi <= band {
+                return m;
+            }
+            // ... then the exact extremes
             let (lo, hi) = force_extremes(cst, a, pv, b, pl, (m - 1) as f64 * self.dt_s);
             if lo >= -band && hi <= band {
                 return m;
