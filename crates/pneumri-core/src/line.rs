@@ -10,7 +10,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::line_distributed::{DistributedLine, LineParams};
+use crate::line_distributed::{DistributedLine, Inlet, LineParams};
 use crate::pressure::{advance_lead_lag, Cascade, CascadeState, HeldDelay, LeadLag, QueueFull};
 
 /// Which transmission-line model the plant uses.
@@ -118,13 +118,47 @@ pub struct DistributedChannel {
     pub w_valve: f64,
     /// the line and its chamber (absolute pressures inside)
     pub line: Box<DistributedLine>,
+    /// steps (substeps) per line step: the line advances at its own time
+    /// step, this many steps long; the chamber and the valve at every step
+    pub steps_per_line_step: u32,
+    /// steps taken since the last line step
+    phase: u32,
 }
 
 impl DistributedChannel {
-    /// Settled at `pressure_pa` (gauge) with the chamber at `volume_m3`.
+    /// Settled at `pressure_pa` (gauge) with the chamber at `volume_m3`; the
+    /// line steps at every step (`with_line_step` sets its own).
     pub fn steady(params: &LineParams, pressure_pa: f64, atmospheric_pa: f64, volume_m3: f64) -> Result<Self> {
-        Ok(DistributedChannel { w_valve: pressure_pa, line: Box::new(DistributedLine::new(params, pressure_pa + atmospheric_pa, volume_m3)?) })
+        Ok(DistributedChannel {
+            w_valve: pressure_pa,
+            line: Box::new(DistributedLine::new(params, pressure_pa + atmospheric_pa, volume_m3)?),
+            steps_per_line_step: 1,
+            phase: 0,
+        })
     }
+
+    /// The line stepped once every `steps` steps (at least 1).
+    pub fn with_line_step(mut self, steps: u32) -> Self {
+        self.steps_per_line_step = steps.max(1);
+        self
+    }
+}
+
+/// Substeps per line step of the distributed line: the longest line step
+/// that is within the line's stability limit (`line_distributed::time_step_limit`,
+/// the acoustic CFL bound with margins for compression heating and Mach 0.2,
+/// about 0.6 of the bare limit of a line at rest) and a whole number of
+/// substeps that divides the control period (so that a line step never
+/// straddles a command change). 1 when even one substep is over the limit
+/// (the rig's check refuses that case before a run).
+pub fn substeps_per_line_step(params: &LineParams, substep_s: f64, substeps_per_tick: usize) -> u32 {
+    let Ok(limit) = crate::line_distributed::time_step_limit(params) else { return 1 };
+    let most = (limit / substep_s).floor().min(substeps_per_tick as f64);
+    let mut k = if most >= 1.0 { most as usize } else { 1 };
+    while k > 1 && (substeps_per_tick % k != 0 || k as f64 * substep_s > limit) {
+        k -= 1;
+    }
+    k as u32
 }
 
 impl Line for DistributedChannel {
@@ -149,8 +183,16 @@ impl Line for DistributedChannel {
         if !(h > 0.0) {
             return;
         }
-        let inlet = k.cascade.valve.output(command_pa, self.w_valve) + k.atmospheric_pa;
-        self.line.step(h, inlet, volume_m3, rate_m3_s);
+        if self.phase == 0 {
+            // the line's own step: the valve outlet and the chamber volume at its start, held
+            // over it (the outlet's mean over the step was tried: no more accurate)
+            let line_step = h * self.steps_per_line_step as f64;
+            let outlet = k.cascade.valve.output(command_pa, self.w_valve);
+            self.line.step_line(line_step, Inlet::Pressure(outlet + k.atmospheric_pa), volume_m3);
+        }
+        self.phase = (self.phase + 1) % self.steps_per_line_step;
+        // the chamber follows the piston at every step, with the line's end flow held
+        self.line.step_chamber(h, volume_m3, rate_m3_s);
         advance_lead_lag(&k.cascade.valve, command_pa, &mut self.w_valve, h);
     }
 }

@@ -194,6 +194,10 @@ pub struct DistributedLine {
     p_ch: f64,
     m_ch: f64,
     v_ch: f64,
+    /// the end face's mass flow of the last line step, held over it for the chamber, kg/s
+    held_q_end: f64,
+    /// its flow of q·T_upwind (the chamber's energy input), kg K/s
+    held_q_t: f64,
 }
 
 impl DistributedLine {
@@ -238,6 +242,8 @@ impl DistributedLine {
             p_ch: initial_pressure_abs_pa,
             m_ch: initial_pressure_abs_pa * chamber_volume_m3 / (r * t0),
             v_ch: chamber_volume_m3,
+            held_q_end: 0.0,
+            held_q_t: 0.0,
         })
     }
 
@@ -295,6 +301,17 @@ impl DistributedLine {
 
     /// As [`Self::step`], with the inlet either at a given pressure or sealed.
     pub fn step_with_inlet(&mut self, dt: f64, inlet: Inlet, chamber_volume_m3: f64, chamber_volume_rate_m3_s: f64) {
+        self.step_line(dt, inlet, chamber_volume_m3);
+        self.step_chamber(dt, chamber_volume_m3, chamber_volume_rate_m3_s);
+    }
+
+    /// The line's part of a step of `dt` (at most [`Self::max_stable_dt`]):
+    /// the face flows (from the chamber's pressure and volume now) and the
+    /// cells; the end face's mass and energy flows are then held for the
+    /// chamber ([`Self::step_chamber`]) until the next line step. The plant
+    /// calls this at the line's own time step and the chamber at every substep
+    /// (docs/line-model.md, "Time stepping").
+    pub fn step_line(&mut self, dt: f64, inlet: Inlet, chamber_volume_m3: f64) {
         debug_assert!(dt > 0.0 && dt.is_finite());
         debug_assert!(chamber_volume_m3 > 0.0);
         let n = self.n;
@@ -388,18 +405,30 @@ impl DistributedLine {
             }
         }
 
-        // 4. chamber
-        //    dP/dt = n (R T_up ṁ − P V̇)/V, T_up = the line gas for an inflow, the
-        //    chamber gas for an outflow (so that P V = m R T_ch stays consistent)
+        // 4. what the chamber gets from the line until the next line step
+        //    (T_up: the line gas for an inflow, the chamber gas for an outflow,
+        //    so that P V = m R T_ch stays consistent)
         let q_end = self.flow[n];
-        self.m_ch += dt * q_end;
-        let q_t = if self.isothermal {
+        self.held_q_end = q_end;
+        self.held_q_t = if self.isothermal {
             q_end * if q_end >= 0.0 { t0 } else { t_ch }
         } else {
             self.enthalpy[n]
         };
+    }
+
+    /// The chamber over `dt` (at most the line step) with the end face's
+    /// flows of the last [`Self::step_line`] held, at volume
+    /// `chamber_volume_m3` changing at `chamber_volume_rate_m3_s`:
+    /// dP/dt = n (R T_up ṁ − P V̇)/V, the P V̇ term exactly, and dm/dt = ṁ,
+    /// so the mass the line gives is the mass the chamber takes.
+    pub fn step_chamber(&mut self, dt: f64, chamber_volume_m3: f64, chamber_volume_rate_m3_s: f64) {
+        debug_assert!(chamber_volume_m3 > 0.0);
+        let r = self.r_gas;
+        self.v_ch = chamber_volume_m3;
+        self.m_ch += dt * self.held_q_end;
         let nn = self.n_chamber;
-        self.p_ch = self.p_ch * (-nn * chamber_volume_rate_m3_s * dt / self.v_ch).exp() + dt * nn * r * q_t / self.v_ch;
+        self.p_ch = self.p_ch * (-nn * chamber_volume_rate_m3_s * dt / self.v_ch).exp() + dt * nn * r * self.held_q_t / self.v_ch;
     }
 
     /// Absolute pressure in the end chamber, Pa.
@@ -666,6 +695,36 @@ mod tests {
         assert!(max_rel < 1e-12, "relative mass drift {max_rel:e}");
         // and the gas really moved: the chamber pressure follows the piston
         assert!(line.pressures().iter().all(|p| p.is_finite() && *p > 0.0));
+    }
+
+    #[test]
+    fn mass_is_conserved_with_the_line_at_its_own_step_and_the_chamber_at_every_substep() {
+        // the plant's multirate coupling: one line step per 4 chamber steps, the end flow held
+        let p = air(20, true);
+        let v0 = 20e-6;
+        let mut line = DistributedLine::new(&p, 2e5, v0).unwrap();
+        let dt = 0.25 * time_step_limit(&p).unwrap();
+        for _ in 0..2000 {
+            line.step(dt, 4e5, v0, 0.0);
+        }
+        let m0 = line.total_mass_kg(true);
+        let w = 2.0 * std::f64::consts::PI * 3.0;
+        let mut max_rel: f64 = 0.0;
+        for k in 0..40_000 {
+            let t = k as f64 * dt;
+            let v = v0 * (1.0 + 0.5 * (w * t).sin());
+            let vdot = v0 * 0.5 * w * (w * t).cos();
+            if k % 4 == 0 {
+                line.step_line(4.0 * dt, Inlet::Closed, v);
+            }
+            line.step_chamber(dt, v, vdot);
+            if k % 4 == 3 {
+                // at the end of each line step the chamber has taken all the line gave
+                max_rel = max_rel.max(((line.total_mass_kg(true) - m0) / m0).abs());
+            }
+        }
+        assert!(max_rel < 1e-12, "relative mass drift {max_rel:e}");
+        assert!(line.pressures().iter().all(|p| p.is_finite() && *p > 0.0) && line.chamber_pressure_abs_pa() > 0.0);
     }
 
     #[test]

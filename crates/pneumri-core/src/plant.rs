@@ -21,9 +21,13 @@
 //! Within one substep of length h (see `step`): the piston force uses the
 //! chamber pressures at the start of the substep; then the pressure states
 //! advance over the substep (foptd: exactly, split at delayed command changes;
-//! distributed: the valve exactly, then one line step with the chamber volume
-//! and its rate at the substep's start); then the piston integrates
-//! (semi-implicit, with the Karnopp stick test).
+//! distributed: the valve exactly, the chamber with the volume and its rate
+//! at the substep's start, and every k-th substep a line step of k substeps,
+//! k = 1 with fixed stepping, see `substeps_per_line_step`); then the piston
+//! integrates (semi-implicit, with the Karnopp stick test).
+//!
+//! `simulation.stepping = "event"` lets `advance_period` take the stuck
+//! stretches of a control period in one step each (bit-identical to substeps).
 
 use serde::{Deserialize, Serialize};
 
@@ -112,12 +116,12 @@ pub struct Plant {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum Stepping {
-    /// stuck stretches of the foptd plant in one exact step each, the same
-    /// trace as `fixed` (encoder counts equal, pressures to rounding;
-    /// `Plant::advance_period`); every other substep as `fixed`
+    /// stuck stretches of the foptd plant in one step each, bit for bit the
+    /// trace of `fixed` (`Plant::advance_period`); the distributed line at its
+    /// own, longer time step (`line::substeps_per_line_step`)
     #[default]
     Event,
-    /// every substep integrated, bit for bit the reference trace
+    /// every substep integrated, the distributed line included: the reference trace
     Fixed,
 }
 
@@ -194,7 +198,8 @@ impl Plant {
                 LineModel::Foptd => ChannelLine::Foptd(FoptdLine::steady(pressures[i], capacity)),
                 LineModel::Distributed => ChannelLine::Distributed(
                     DistributedChannel::steady(&self.line_params, pressures[i], self.atmospheric_pa, volumes[i])
-                        .expect("line parameters were validated with the rig"),
+                        .expect("line parameters were validated with the rig")
+                        .with_line_step(self.substeps_per_line_step()),
                 ),
             },
         };
@@ -300,6 +305,16 @@ impl Plant {
         piston_step_with(self, &mut s.piston, &mut s.friction, force, h);
         s.substep += 1;
         s.t_s = t1;
+    }
+
+    /// Substeps per step of the distributed line: with event stepping the
+    /// line runs at its own time step (`line::substeps_per_line_step`), with
+    /// fixed stepping at every substep.
+    pub fn substeps_per_line_step(&self) -> u32 {
+        match self.stepping {
+            Stepping::Event => crate::line::substeps_per_line_step(&self.line_params, self.dt_s, self.substeps),
+            Stepping::Fixed => 1,
+        }
     }
 
     /// Whether `advance_period` may step over stuck stretches: event stepping
