@@ -179,7 +179,7 @@ impl Line for DistributedChannel {
     }
 
     #[inline]
-    fn step(&mut self, k: &LineConstants, command_pa: f64, _t0: f64, _t1: f64, h: f64, _substep: bool, volume_m3: f64, rate_m3_s: f64) {
+    fn step(&mut self, k: &LineConstants, command_pa: f64, _t0: f64, _t1: f64, h: f64, substep: bool, volume_m3: f64, rate_m3_s: f64) {
         if !(h > 0.0) {
             return;
         }
@@ -193,7 +193,12 @@ impl Line for DistributedChannel {
         self.phase = (self.phase + 1) % self.steps_per_line_step;
         // the chamber follows the piston at every step, with the line's end flow held
         self.line.step_chamber(h, volume_m3, rate_m3_s);
-        advance_lead_lag(&k.cascade.valve, command_pa, &mut self.w_valve, h);
+        if substep {
+            // the plant's substep: its valve decay e^(−p h) is precomputed (the same value)
+            self.w_valve = command_pa + (self.w_valve - command_pa) * k.substep_decay.0;
+        } else {
+            advance_lead_lag(&k.cascade.valve, command_pa, &mut self.w_valve, h);
+        }
     }
 }
 
