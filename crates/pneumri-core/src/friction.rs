@@ -161,6 +161,8 @@ impl FrictionMemory {
 }
 
 /// Piecewise-linear interpolation of (xs, ys) at x, constant beyond the ends.
+/// (Inlined: the plant calls it every substep.)
+#[inline]
 pub fn interp_clamped(xs: &[f64], ys: &[f64], x: f64) -> f64 {
     let n = xs.len();
     if x <= xs[0] {
