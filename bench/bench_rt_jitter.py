@@ -19,7 +19,7 @@ import tempfile
 import numpy as np
 
 import pneumri
-from pneumri.rt.cli import run
+from pneumri.rt.runner import run
 from pneumri.rt.jitter import sleep_loop
 
 

@@ -11,7 +11,7 @@ import sys as _sys
 # `pneumri run` (console script or `python -m pneumri run`): SIGINT/SIGTERM stay
 # blocked (pending) from the first line of the package until the Rust runner has
 # installed its stop handler, so an early Ctrl-C is an operator stop at the first
-# tick instead of a traceback or a lost signal (pneumri.rt.cli.cmd_run, docs/rt.md).
+# tick instead of a traceback or a lost signal (pneumri.cli.rt.cmd_run, docs/rt.md).
 if _sys.argv[1:2] == ["run"]:
     import _signal
 
@@ -30,7 +30,9 @@ __all__ = [
     "Rig",
     "Trace",
     "read_log",
+    "run",
     "InputError",
+    "FieldError",
 ]
 
 _LAZY = {
@@ -43,7 +45,9 @@ _LAZY = {
     "sweep": "pneumri.sweep",  # the module is callable: pneumri.sweep(controllers, n, seed, spread, ...)
     "Trace": "pneumri.trace",
     "read_log": "pneumri.rt.log",
+    "run": "pneumri.rt.runner",
     "InputError": "pneumri.errors",
+    "FieldError": "pneumri.errors",
 }
 
 

@@ -70,23 +70,23 @@ def read_text(path: str | os.PathLike, what: str, kind: str = "text") -> str:
     is an `InputError` naming `what` and the path."""
     p = Path(path)
     if p.is_dir():
-        raise InputError(f"{what}: got {str(path)!r}, which is a directory; allowed: a {kind} file")
+        raise InputError(f"{what}: got {str(path)!r}, which is a directory; allowed: a {kind} file", field=what)
     try:
         data = p.read_bytes()
     except FileNotFoundError:
-        raise InputError(f"{what}: got {str(path)!r}, which does not exist; allowed: an existing {kind} file") from None
+        raise InputError(f"{what}: got {str(path)!r}, which does not exist; allowed: an existing {kind} file", field=what) from None
     except OSError as exc:
-        raise InputError(f"{what}: got {str(path)!r}, which cannot be read ({exc.strerror}); allowed: a readable {kind} file") from None
+        raise InputError(f"{what}: got {str(path)!r}, which cannot be read ({exc.strerror}); allowed: a readable {kind} file", field=what) from None
     if data[:2] in (b"\xff\xfe", b"\xfe\xff"):
-        raise InputError(f"{what}: got {str(path)!r}, UTF-16 text; allowed: a UTF-8 {kind} file (re-save it as UTF-8)")
+        raise InputError(f"{what}: got {str(path)!r}, UTF-16 text; allowed: a UTF-8 {kind} file (re-save it as UTF-8)", field=what)
     if b"\x00" in data:
-        raise InputError(f"{what}: got {str(path)!r}, a binary file (it contains NUL bytes); allowed: a UTF-8 {kind} file")
+        raise InputError(f"{what}: got {str(path)!r}, a binary file (it contains NUL bytes); allowed: a UTF-8 {kind} file", field=what)
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         line = data[: exc.start].count(b"\n") + 1
         raise InputError(f"{what}: got {str(path)!r}, which is not UTF-8 text (byte 0x{data[exc.start]:02x} on line {line}); "
-                         f"allowed: a UTF-8 {kind} file (re-save it as UTF-8)") from None
+                         f"allowed: a UTF-8 {kind} file (re-save it as UTF-8)", field=what) from None
 
 
 _HOST = re.compile(r"^(?:[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?)(?:\.[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?)*$")
@@ -127,6 +127,9 @@ def from_file(exc: Exception, what: str, path: str | None, allowed: str) -> Inpu
     msg = str(exc)
     if "allowed" not in msg:
         msg += f"; allowed: {allowed}"
+    field = getattr(exc, "field", None)
     if path is not None and str(path) not in msg:
-        msg = f"{what} {path}: {msg}"
-    return InputError(msg)
+        msg, field = f"{what} {path}: {msg}", what
+    elif path is not None and msg.startswith(what):
+        field = what
+    return InputError(msg, field=field)

@@ -7,8 +7,12 @@ import tomllib
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
-from pneumri.errors import InputError
-from pneumri.rig import _parse_overrides
+from pneumri.errors import FieldError, InputError
+from pneumri.rig import _parse_overrides, core_error
+
+
+#: the name of a controller's parameter overrides in errors (a rig's are `overrides`)
+OVERRIDES_FIELD = "controller_overrides"
 
 
 class ControllerConfig:
@@ -38,7 +42,10 @@ class ControllerConfig:
     def with_overrides(self, overrides: Mapping[str, Any] | Iterable[str]) -> "ControllerConfig":
         from pneumri import _core
 
-        return ControllerConfig(_core.ControllerConfig(self.to_toml(), _parse_overrides(overrides)), self.source)
+        try:
+            return ControllerConfig(_core.ControllerConfig(self.to_toml(), _parse_overrides(overrides, OVERRIDES_FIELD, "amplitude_pa=9000")), self.source)
+        except InputError as exc:
+            raise core_error(exc, OVERRIDES_FIELD) from None
 
     def __repr__(self) -> str:
         return f"ControllerConfig(kind={self.kind!r}, source={self.source!r})"
@@ -69,14 +76,17 @@ def load_controller(name_or_path: str | os.PathLike | ControllerConfig, override
         path = Path(name_or_path)
         if not path.exists():
             names = ", ".join(builtin_controllers())
-            raise InputError(f"--controller: got {str(name_or_path)!r}; allowed: {names}, or a path to a controller TOML file")
-        text = read_text(path, "--controller", "controller TOML")
+            raise FieldError("controller", str(name_or_path), f"{names}, or a path to a controller TOML file")
+        text = read_text(path, "controller", "controller TOML")
         source = str(name_or_path)
     else:
         source = None
     try:
-        return ControllerConfig(_core.ControllerConfig(text, _parse_overrides(overrides)), str(name_or_path))
+        return ControllerConfig(_core.ControllerConfig(text, _parse_overrides(overrides, OVERRIDES_FIELD, "amplitude_pa=9000")), str(name_or_path))
     except InputError as exc:
         from pneumri._checks import from_file
 
-        raise from_file(exc, "--controller", source, "a controller file with `kind` and every parameter of docs/controllers.md (controllers/smc1.toml is one)") from None
+        exc = core_error(exc, OVERRIDES_FIELD)
+        if exc.field == OVERRIDES_FIELD:  # not the file's fault
+            raise exc from None
+        raise from_file(exc, "controller", source, "a controller file with `kind` and every parameter of docs/controllers.md (controllers/smc1.toml is one)") from None

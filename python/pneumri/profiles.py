@@ -6,7 +6,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from pneumri.errors import InputError
+from pneumri.errors import FieldError, InputError, with_field
 
 
 class Profile:
@@ -63,8 +63,8 @@ def load_profile(name_or_path: str | os.PathLike | Profile = "fig6", hold_s: flo
     path = Path(name_or_path)
     if not path.exists():
         names = ", ".join(_core.Profile.builtin_names())
-        raise InputError(f"--profile: got {str(name_or_path)!r}; allowed: {names}, or a path to a .csv or .toml profile")
-    text = read_text(path, "--profile", "profile (CSV or TOML)")
+        raise FieldError("profile", str(name_or_path), f"{names}, or a path to a .csv or .toml profile")
+    text = read_text(path, "profile", "profile (CSV or TOML)")
     from pneumri._checks import csv_rows_match_header, from_file
 
     try:
@@ -75,7 +75,9 @@ def load_profile(name_or_path: str | os.PathLike | Profile = "fig6", hold_s: flo
     except InputError as exc:
         allowed = ("a TOML profile: end_s = T and [[step]] tables with t_s and setpoint_mm" if path.suffix.lower() == ".toml"
                    else "a CSV profile with the header t_s,setpoint_mm and one row per step")
-        raise from_file(exc, "--profile", str(name_or_path), allowed) from None
+        if exc.field == "--hold-s":  # the core's one name for it
+            raise with_field(exc, "hold_s") from None
+        raise from_file(exc, "profile", str(name_or_path), allowed) from None
 
 
 def step_profile(from_mm: float, to_mm: float, t_step_s: float = 0.5, end_s: float = 5.0) -> Profile:

@@ -7,11 +7,12 @@ import tomllib
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
-from pneumri.errors import InputError
+from pneumri.errors import FieldError, InputError, with_field
 
 
-def _parse_overrides(overrides: Mapping[str, Any] | Iterable[str] | None) -> list[tuple[str, str]]:
-    """`{"piston.mass_kg": 0.8}` or `["piston.mass_kg=0.8"]` -> [(key, TOML value text)]."""
+def _parse_overrides(overrides: Mapping[str, Any] | Iterable[str] | None, field: str = "overrides", example: str = "piston.mass_kg=0.8") -> list[tuple[str, str]]:
+    """`{"piston.mass_kg": 0.8}` or `["piston.mass_kg=0.8"]` -> [(key, TOML value text)];
+    `field` names the parameter in errors."""
     if overrides is None:
         return []
     out: list[tuple[str, str]] = []
@@ -21,10 +22,16 @@ def _parse_overrides(overrides: Mapping[str, Any] | Iterable[str] | None) -> lis
         return out
     for item in overrides:
         if "=" not in item:
-            raise InputError(f"--set: got {item!r}; allowed: key=value, e.g. piston.mass_kg=0.8")
+            raise FieldError(field, item, f"key=value, e.g. {example}")
         key, value = item.split("=", 1)
         out.append((key.strip(), value.strip()))
     return out
+
+
+def core_error(exc: InputError, overrides_field: str = "overrides") -> InputError:
+    """The core's error about an override ("--set: ...", its one name for it) under
+    the library's field name; any other core error as it is (it names its key)."""
+    return with_field(exc, overrides_field) if exc.field == "--set" else exc
 
 
 def _toml_value(value: Any) -> str:
@@ -42,7 +49,7 @@ def _read_text(path: str | os.PathLike, what: str) -> str:
 
     p = Path(path)
     if not p.exists():
-        raise InputError(f"{what}: got {str(path)!r}; allowed: a built-in name or an existing file")
+        raise FieldError(what, str(path), "a built-in name or an existing file")
     return read_text(p, what, "rig TOML")
 
 
@@ -97,7 +104,10 @@ class Rig:
         from pneumri import _core
 
         parsed = _parse_overrides(overrides)
-        return Rig(_core.Rig(self.to_toml(), parsed), self.source, self.overrides + tuple(f"{k}={v}" for k, v in parsed))
+        try:
+            return Rig(_core.Rig(self.to_toml(), parsed), self.source, self.overrides + tuple(f"{k}={v}" for k, v in parsed))
+        except InputError as exc:
+            raise core_error(exc) from None
 
     def __repr__(self) -> str:
         return f"Rig(name={self.name!r}, source={self.source!r})"
@@ -133,8 +143,8 @@ def load_rig(name_or_path: str | os.PathLike | Rig = "desai2011", overrides: Map
     if text is None:
         if str(name_or_path) not in _core.Rig.builtin_names() and not Path(name_or_path).exists():
             names = ", ".join(_core.Rig.builtin_names())
-            raise InputError(f"--rig: got {source!r}; allowed: a built-in rig ({names}) or a path to a rig TOML file")
-        text = _read_text(name_or_path, "--rig")
+            raise FieldError("rig", source, f"a built-in rig ({names}) or a path to a rig TOML file")
+        text = _read_text(name_or_path, "rig")
         path = source
     else:
         path = None
@@ -144,4 +154,7 @@ def load_rig(name_or_path: str | os.PathLike | Rig = "desai2011", overrides: Map
     except InputError as exc:
         from pneumri._checks import from_file
 
-        raise from_file(exc, "--rig", path, "a complete rig file, every table and key of docs/rig.md (rigs/desai2011.toml is one)") from None
+        exc = core_error(exc)
+        if exc.field == "overrides":  # not the file's fault
+            raise exc from None
+        raise from_file(exc, "rig", path, "a complete rig file, every table and key of docs/rig.md (rigs/desai2011.toml is one)") from None

@@ -119,17 +119,39 @@ class Metrics:
 
 
 class Trace:
-    """Named signals of a run, sampled at the control rate, SI units.
+    """Named signals of a run, sampled at the control rate, SI units: the one
+    result type of `pneumri.simulate`, `pneumri.run` (the real-time run) and
+    `pneumri.read_log` (a run's MCAP log).
 
     ``trace["position"]`` is a numpy array (m); ``trace.units["position"]`` its
     unit. `to_pandas` gives the display columns of ``trace.csv``
     (``position_mm`` ...), `plot` a Fig. 6-style figure.
+
+    A trace of a real-time run also holds the loop's own per-tick fields
+    (``period``, ``encoder_counts``, ``supervisor`` ...; `extra_columns` gives
+    their display columns), the run's report in `run_info` (ticks, overruns,
+    jitter, fault ...: the dict `pneumri.run` returned before) and, read from a
+    log, the log's records in `log_info` (``run``, ``faults``, ``end``,
+    ``truncated``: the old ``read_log(...).attrs``). For old code,
+    ``trace[key]`` also reads a `run_info` key (``trace["ticks"]``) or a display
+    column (``trace["position_mm"]``) where no signal has that name.
     """
 
     def __init__(self, signals: dict[str, np.ndarray], metrics: Metrics, *, controller: str, rig: str, profile: Any, simulated_time_s: float, wall_time_s: float,
-                 controller_kind: str | None = None, rig_label: str | None = None):
+                 controller_kind: str | None = None, rig_label: str | None = None,
+                 extra_columns: dict[str, tuple[str, float, str]] | None = None, error_columns: bool = True,
+                 run_info: dict[str, Any] | None = None, log_info: dict[str, Any] | None = None):
         self.signals = {k: np.asarray(v) for k, v in signals.items()}
+        #: signals beyond `pneumri.signals.SIGNALS`: name -> (display column, display scale, SI unit)
+        self.extra_columns = dict(extra_columns or {})
         self.units = {k: BY_NAME[k].unit for k in self.signals if k in BY_NAME}
+        self.units.update({k: unit for k, (_c, _s, unit) in self.extra_columns.items() if k in self.signals})
+        #: whether `to_pandas` adds the tracking errors (`error_mm`, `error_true_mm`) as trace.csv does
+        self.error_columns = error_columns
+        #: the real-time run's report (`pneumri.run`), None for a simulation
+        self.run_info = run_info
+        #: a log's records (`pneumri.read_log`): run, faults, end, truncated
+        self.log_info = log_info
         self._metrics = metrics
         self.controller = controller
         #: the law the controller runs ("smc1" ...), None for a Python controller
@@ -141,8 +163,37 @@ class Trace:
         self.simulated_time_s = simulated_time_s
         self.wall_time_s = wall_time_s
 
-    def __getitem__(self, name: str) -> np.ndarray:
-        return self.signals[name]
+    def __getitem__(self, name: str):
+        if name in self.signals:
+            return self.signals[name]
+        if self.run_info is not None and name in self.run_info:
+            return self.run_info[name]
+        column = self._column(name)
+        if column is not None:
+            return column
+        raise KeyError(name)
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.signals or (self.run_info is not None and name in self.run_info) or self._column(name) is not None
+
+    def get(self, name: str, default: Any = None):
+        try:
+            return self[name]
+        except KeyError:
+            return default
+
+    def _column(self, column: str) -> np.ndarray | None:
+        """The display column `column` (``position_mm``) of one signal, or None."""
+        from pneumri.signals import BY_COLUMN
+
+        s = BY_COLUMN.get(column)
+        if s is not None and s.name in self.signals:
+            return self.signals[s.name] * s.scale
+        for name, (col, scale, _unit) in self.extra_columns.items():
+            if col == column and name in self.signals:
+                values = self.signals[name]
+                return values * scale if scale != 1.0 else values
+        return None
 
     def __len__(self) -> int:
         return len(self.signals.get("t", ()))
@@ -155,14 +206,21 @@ class Trace:
         import pandas as pd
 
         cols = {s.column: self.signals[s.name] * s.scale for s in SIGNALS if s.name in self.signals}
+        for name, (column, scale, _unit) in self.extra_columns.items():
+            if name in self.signals:
+                values = self.signals[name]
+                cols[column] = values * scale if scale != 1.0 else values
         # the tracking error of the encoder reading and of the true position: at the
         # last tick of a step their magnitudes are the step's final_error_mm / final_error_true_mm
-        if "setpoint" in self.signals:
+        if self.error_columns and "setpoint" in self.signals:
             if "position" in self.signals:
                 cols["error_mm"] = (self.signals["position"] - self.signals["setpoint"]) * 1e3
             if "position_true" in self.signals:
                 cols["error_true_mm"] = (self.signals["position_true"] - self.signals["setpoint"]) * 1e3
-        return pd.DataFrame(cols)
+        df = pd.DataFrame(cols)
+        if self.log_info is not None:
+            df.attrs.update(self.log_info)
+        return df
 
     def to_csv(self, path) -> None:
         self.to_pandas().to_csv(path, index=False, float_format="%.9g")

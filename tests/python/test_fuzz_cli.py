@@ -499,7 +499,7 @@ for cid, (value, name) in SET_CASES.items():
     case(f"set-simulate-{cid}", ["simulate", "--out", "o", "--set", value], name)
     case(f"set-run-{cid}", ["run", "--backend", "mock", "--no-status", "--set", value], name)
 for cid, (value, name) in {"nan": ("amplitude_pa=nan", "amplitude_pa"), "unknown": ("gain_x=1", "gain_x"),
-                           "no-equals": ("amplitude_pa", "--set"), "negative": ("boundary_layer_m=-1", "boundary_layer_m")}.items():
+                           "no-equals": ("amplitude_pa", "--controller-set"), "negative": ("boundary_layer_m=-1", "boundary_layer_m")}.items():
     case(f"controller-set-simulate-{cid}", ["simulate", "--out", "o", "--controller-set", value], name)
     case(f"controller-set-run-{cid}", ["run", "--backend", "mock", "--no-status", "--controller-set", value], name)
 

@@ -175,7 +175,7 @@ def test_no_motion_and_no_ramps(cli, capsys, tmp_path, records):
 
 def test_a_log_without_the_valve_pressure_channel(cli, capsys, tmp_path):
     """An MCAP log (mock backend) of a rig without valve outlet pressure sensors."""
-    from pneumri.rt.cli import run
+    from pneumri.rt.runner import run
 
     profile = tmp_path / "hold.toml"
     profile.write_text("end_s = 0.3\n[[step]]\nt_s = 0.1\nsetpoint_mm = 1.0\n")

@@ -271,7 +271,7 @@ def test_live_view_does_not_make_the_loop_wait(tmp_path):
         assert len(client.messages) > 0.5 * b["ticks"]
         assert b["dropped_records"] == 0 and s["dropped_records"] == 0
         assert b["ticks"] + b["skipped_ticks"] == s["ticks"] + s["skipped_ticks"] == a["expected_ticks"]
-        work = {k: np.median(pneumri.read_log(p)["work_s"]) for k, p in (("a", log_a), ("b", log_b), ("s", log_s), ("c", log_c))}
+        work = {k: np.median(pneumri.read_log(p).to_pandas()["work_s"]) for k, p in (("a", log_a), ("b", log_b), ("s", log_s), ("c", log_c))}
         worst_plain = max(a["overruns"], c["overruns"])
         noise = abs(a["overruns"] - c["overruns"])
         attempts.append(((a["overruns"], b["overruns"], s["overruns"], c["overruns"]), work))

@@ -23,7 +23,7 @@ def test_lockstep_run_has_the_encoder_counts_of_simulate(cli, tmp_path, rig_name
     for s in RIG:
         argv += ["--set", s]
     assert cli(*argv) == 0
-    df = read_log(log)
+    df = read_log(log).to_pandas()
     rig = pneumri.load_rig(rig_name, RIG)
     # the virtual rig's force sensor reports its raw (uncompensated) reading
     trace = pneumri.simulate(rig, "smc1", profile, tissue=tissue, compensate_hysteresis=False)

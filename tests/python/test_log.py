@@ -16,7 +16,7 @@ import tomllib
 import pytest
 
 import pneumri
-from pneumri.rt.cli import run
+from pneumri.rt.runner import run
 
 # the safe hold ends quickly after the fault, and the comm timeout tolerates
 # a descheduled rig process (see test_rt.py)
@@ -65,7 +65,7 @@ def faulted_run(tmp_path_factory):
     r = run(pneumri.load_rig("desai2011", RIG), "smc2", str(prof), backend="virtual", log=log,
             faults=["encoder_glitch@0.6"])
     after = time.time_ns()
-    assert r["fault"] == "encoder_jump", r["fault_message"]
+    assert r.run_info["fault"] == "encoder_jump", r.run_info["fault_message"]
     return log, before, after, r
 
 
@@ -89,7 +89,7 @@ def test_record_times_are_the_start_plus_run_time(faulted_run):
     t0 = run_doc["start_unix_ns"]
     assert recs[0][1] == t0
     ticks = [x for x in recs if x[0] == "/pneumri/tick"]
-    assert len(ticks) == r["ticks"]
+    assert len(ticks) == r.run_info["ticks"]
     # integer nanoseconds: t0 (~1.8e18 ns) is beyond a float's exact range
     for _, log_time, _, _, tick in ticks:
         assert log_time == t0 + round(tick["t"] * 1e9), tick["tick"]
@@ -105,7 +105,7 @@ def test_record_times_are_the_start_plus_run_time(faulted_run):
     assert (utc - epoch) // datetime.timedelta(microseconds=1) == t0 // 1000
     assert run_doc["start_utc"].endswith(f".{t0 % 10**9:09d}Z")
     # read_log keeps the run-relative time
-    df = pneumri.read_log(log)
+    df = pneumri.read_log(log).to_pandas()
     assert 0.0 <= df["t_s"].iloc[0] < 0.002 and (df["t_s"].diff().iloc[1:] > 0).all()
     assert df["t_s"].tolist() == [t[4]["t"] for t in ticks]
 

@@ -232,7 +232,7 @@ def test_run_log_is_refused_when_it_exists_and_created_with_its_parents(cli, tmp
     assert "--log" in capsys.readouterr().err and existing.read_bytes() == b"the user's old log"
     log = tmp_path / "logs" / "today" / "run.mcap"
     assert cli("run", "--backend", "mock", "--no-status", "--profile", prof, "--hold-s", "0.2", "--log", log) == 0
-    df = pneumri.read_log(log)
+    df = pneumri.read_log(log).to_pandas()
     assert df["t_s"].iloc[-1] == pytest.approx(0.3, abs=0.01)  # the whole 0.1 s + 0.2 s hold is in it
     assert sorted(p.name for p in log.parent.iterdir()) == ["run.mcap"]  # no temporary left
 
@@ -249,5 +249,5 @@ def test_run_log_is_renamed_when_an_operator_stop_ends_the_run(tmp_path):
     p.send_signal(signal.SIGTERM)
     p.wait(timeout=20)
     assert log.exists() and not list(tmp_path.glob(".stopped.mcap.*"))
-    df = pneumri.read_log(log)
+    df = pneumri.read_log(log).to_pandas()
     assert 0.5 < df["t_s"].iloc[-1] < 20.0  # stopped early, and what ran is in the log

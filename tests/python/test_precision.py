@@ -10,7 +10,7 @@ import sys
 import pytest
 
 import pneumri
-from pneumri.rt.cli import run
+from pneumri.rt.runner import run
 
 COUNT_MM = 12.7e-3
 TOLERANT = ["hardware.safety.safe_hold_s=0.1", "hardware.safety.comm_timeout_s=0.5", "hardware.safety.max_consecutive_overruns=100000"]
@@ -37,10 +37,10 @@ def test_precision_on_the_virtual_rig_in_real_time_ends_within_two_counts(tmp_pa
     for _ in range(2):
         r = run(rig, "precision", str(prof), backend="virtual", log=None)
         results.append(r)
-        if r["fault"] is None and r["ticks"] >= 0.995 * r["expected_ticks"]:
+        if r.run_info["fault"] is None and r.run_info["ticks"] >= 0.995 * r.run_info["expected_ticks"]:
             break
-    ok = [r for r in results if r["fault"] is None]
-    assert ok, "every attempt faulted: " + "; ".join(r["fault_message"] for r in results)
+    ok = [r for r in results if r.run_info["fault"] is None]
+    assert ok, "every attempt faulted: " + "; ".join(r.run_info["fault_message"] for r in results)
     assert ok[-1]["metrics"]["max_final_error_m"] * 1e3 <= 2 * COUNT_MM * 1.001, ok[-1]["metrics"]
 
 

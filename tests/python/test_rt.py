@@ -18,7 +18,7 @@ import pytest
 
 import pneumri
 from pneumri.errors import InputError
-from pneumri.rt.cli import run, start_virtual_rig, stop_virtual_rig
+from pneumri.rt.runner import run, start_virtual_rig, stop_virtual_rig
 from pneumri.signals import SIGNALS
 
 FAST = ["hardware.safety.safe_hold_s=0.1"]
@@ -42,17 +42,17 @@ def _hold_profile(tmp_path, end_s=1.0, mm=0.0):
 def test_mock_pipeline_logs_every_tick(tmp_path):
     log = tmp_path / "mock.mcap"
     r = run(_rig(), "smc1", _hold_profile(tmp_path), backend="mock", log=log)
-    assert r["fault"] is None, r["fault_message"]
-    assert r["ticks"] + r["skipped_ticks"] == r["expected_ticks"] == 501
-    df = pneumri.read_log(log)
-    assert len(df) == r["ticks"]
+    assert r.run_info["fault"] is None, r.run_info["fault_message"]
+    assert r.run_info["ticks"] + r.run_info["skipped_ticks"] == r.run_info["expected_ticks"] == 501
+    df = pneumri.read_log(log).to_pandas()
+    assert len(df) == r.run_info["ticks"]
     assert [s.column for s in SIGNALS] == list(df.columns[: len(SIGNALS)])
     # the mock copies commands to states: chamber pressures read back = valve commands of the tick before
     assert (df["p1_kpa"].iloc[2:].to_numpy() == df["valve1_command_kpa"].iloc[1:-1].to_numpy()).all()
     s = pneumri.rt.log.summary(log)
     for key in ("ticks", "overruns", "period_p50_s", "period_p99_s", "period_max_s", "faults", "steps"):
         assert key in s
-    assert s["ticks"] == r["ticks"] and s["faults"] == []
+    assert s["ticks"] == r.run_info["ticks"] and s["faults"] == []
     assert abs(s["period_p50_s"] - 0.002) < 0.0005
 
 
@@ -84,8 +84,8 @@ def test_log_cli_summary_and_export(tmp_path):
 def test_injected_fault_trips_with_its_cause(tmp_path, fault, extra, cause):
     log = tmp_path / "f.mcap"
     r = run(_rig(TOLERANT + list(extra)), "smc1", _hold_profile(tmp_path, 1.5), backend="virtual", log=log, faults=[fault])
-    assert r["fault"] == cause, r["fault_message"]
-    df = pneumri.read_log(log)
+    assert r.run_info["fault"] == cause, r.run_info["fault_message"]
+    df = pneumri.read_log(log).to_pandas()
     faults = df.attrs["faults"]
     assert faults and faults[0]["cause"] == cause
     # the safe state: the force-neutral operating point (P1 A1 = P2 A2) after the fault, then vented
@@ -102,7 +102,7 @@ def test_injected_fault_trips_with_its_cause(tmp_path, fault, extra, cause):
 
 def test_frozen_encoder_is_detected(tmp_path):
     r = run(_rig(TOLERANT + ["hardware.safety.frozen_error_m=0.001", "hardware.safety.frozen_command_pa=1000"]), "smc1", _hold_profile(tmp_path, 2.5, mm=10.0), backend="virtual", faults=["encoder_frozen@0.05"])
-    assert r["fault"] in ("encoder_frozen",), r["fault_message"]
+    assert r.run_info["fault"] in ("encoder_frozen",), r.run_info["fault_message"]
 
 
 def test_killing_the_virtual_rig_is_a_fault_within_three_periods(tmp_path):
@@ -128,7 +128,7 @@ def test_killing_the_virtual_rig_is_a_fault_within_three_periods(tmp_path):
         stop_virtual_rig(proc, address, rig_path)
     assert runner.returncode == 1
     assert "comm_lost" in err or "comm_timeout" in err, err
-    df = pneumri.read_log(log)
+    df = pneumri.read_log(log).to_pandas()
     fault = df.attrs["faults"][0]
     assert fault["cause"] in ("comm_lost", "comm_timeout")
     ok = df[df["read_status"] == 0]
@@ -149,14 +149,14 @@ def test_killed_writer_leaves_a_readable_log(tmp_path):
     # a killed writer leaves that one, readable to its last flush, and no killed.mcap
     assert not log.exists()
     (partial,) = tmp_path.glob(".killed.mcap.*.tmp")
-    df = pneumri.read_log(partial)
+    df = pneumri.read_log(partial).to_pandas()
     assert df.attrs["truncated"] or df.attrs["end"] is None
     assert len(df) > 50
 
 
 def test_bad_backend_settings_are_input_errors():
     with pytest.raises(InputError):
-        pneumri.rt.cli.run(pneumri.load_rig("desai2011", ["hardware.safety.velocity_limit_m_s=-1"]), "smc1", "fig6", backend="mock")
+        pneumri.rt.run(pneumri.load_rig("desai2011", ["hardware.safety.velocity_limit_m_s=-1"]), "smc1", "fig6", backend="mock")
 
 
 STEP_PERIOD_S = 0.002  # desai2011: control.rate_hz = 500
@@ -177,7 +177,7 @@ def _step_run(tmp_path_factory):
         log = d / f"step{attempt}.mcap"
         r = run(rig, "smc1", str(prof), backend="virtual", log=log)
         runs.append((r, log))
-        if r["fault"] is None and r["ticks"] >= 0.995 * r["expected_ticks"]:
+        if r.run_info["fault"] is None and r.run_info["ticks"] >= 0.995 * r.run_info["expected_ticks"]:
             break
     sim = pneumri.simulate("desai2011", "smc1", pneumri.load_profile(str(prof))).metrics().to_dict()
     return runs, sim
@@ -193,14 +193,14 @@ def test_virtual_step_matches_simulation(step_runs):
     0.5 mm of `simulate` of the same controller, profile and plant."""
     runs, sim = step_runs
     assert sim["max_final_error_mm"] < 1.0
-    ok = [r for r, _ in runs if r["fault"] is None]
-    assert ok, "every attempt faulted: " + "; ".join(r["fault_message"] for r, _ in runs)
+    ok = [r for r, _ in runs if r.run_info["fault"] is None]
+    assert ok, "every attempt faulted: " + "; ".join(r.run_info["fault_message"] for r, _ in runs)
     r = ok[-1]
-    assert r["ticks"] + r["skipped_ticks"] == r["expected_ticks"]
-    err = r["metrics"]["max_final_error_m"] * 1e3
+    assert r.run_info["ticks"] + r.run_info["skipped_ticks"] == r.run_info["expected_ticks"]
+    err = r.run_info["metrics"]["max_final_error_m"] * 1e3
     assert err < 1.0
     assert abs(err - sim["max_final_error_mm"]) < 0.5
-    assert r["metrics"]["all_settled"] == sim["all_settled"]
+    assert r.run_info["metrics"]["all_settled"] == sim["all_settled"]
 
 
 def test_virtual_run_logs_the_expected_ticks(step_runs):
@@ -210,19 +210,19 @@ def test_virtual_run_logs_the_expected_ticks(step_runs):
     in time (the machine did not run it: then the claim cannot be checked here,
     and the test says so with the numbers)."""
     runs, _ = step_runs
-    ok = [(r, log) for r, log in runs if r["fault"] is None]
-    assert ok, "every attempt faulted: " + "; ".join(r["fault_message"] for r, _ in runs)
+    ok = [(r, log) for r, log in runs if r.run_info["fault"] is None]
+    assert ok, "every attempt faulted: " + "; ".join(r.run_info["fault_message"] for r, _ in runs)
     r, log = max(ok, key=lambda x: x[0]["ticks"])
-    df = pneumri.read_log(log)
-    assert len(df) == r["ticks"]
-    if r["ticks"] >= 0.995 * r["expected_ticks"]:
+    df = pneumri.read_log(log).to_pandas()
+    assert len(df) == r.run_info["ticks"]
+    if r.run_info["ticks"] >= 0.995 * r.run_info["expected_ticks"]:
         return
     # Lost ticks: the loop's fault or the machine's? A plain Python sleep loop
     # at the same rate and priority, measured now, is easier to disturb than
     # the loop; if it keeps time and the loop did not, the loop is at fault.
     from pneumri.rt.jitter import sleep_loop
 
-    ref = sleep_loop(1.0 / STEP_PERIOD_S, 2.0, fifo_priority=80 if r["fifo"] else 0)
+    ref = sleep_loop(1.0 / STEP_PERIOD_S, 2.0, fifo_priority=80 if r.run_info["fifo"] else 0)
     ref_frac = ref["ticks"] / ref["expected_ticks"]
     assert ref_frac < 0.995, (f"the loop logged {r['ticks']}/{r['expected_ticks']} ticks while a plain sleep loop "
                               f"kept {ref['ticks']}/{ref['expected_ticks']} on this machine")

@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 import pneumri
-from pneumri.rt.cli import run, start_virtual_rig, stop_virtual_rig
+from pneumri.rt.runner import run, start_virtual_rig, stop_virtual_rig
 
 from pneumri.controllers import builtin_controllers
 
@@ -44,9 +44,9 @@ def _run_with_fault(tmp_path, controller, fault):
     for attempt in range(2):
         log = tmp_path / f"{controller}-{attempt}.mcap"
         r = run(rig, controller, _step_profile(tmp_path), backend="virtual", log=log, faults=[fault])
-        if r["fault"] not in MACHINE:
+        if r.run_info["fault"] not in MACHINE:
             break
-    return rig, r, pneumri.read_log(log)
+    return rig, r, pneumri.read_log(log).to_pandas()
 
 
 @pytest.mark.parametrize("controller", CONTROLLERS)
@@ -63,7 +63,7 @@ def _run_with_fault(tmp_path, controller, fault):
 )
 def test_frozen_encoder_and_stuck_valve_trip_with_their_cause(tmp_path, controller, fault, cause, counted_from_s):
     rig, r, df = _run_with_fault(tmp_path, controller, fault)
-    assert r["fault"] == cause, r["fault_message"]
+    assert r.run_info["fault"] == cause, r.run_info["fault_message"]
     f = df.attrs["faults"][0]
     assert f["cause"] == cause
     fault_at = float(fault.split("@")[1])
@@ -127,7 +127,7 @@ def test_sigint_right_after_start_is_an_operator_stop(tmp_path, backend, after_s
     # the whole 10 s profile did not run
     assert time.monotonic() - t0 < 8.0
     if log.exists():
-        df = pneumri.read_log(log)
+        df = pneumri.read_log(log).to_pandas()
         f = df.attrs["faults"]
         # the first fault is the stop (at tick 0 when the signal came before the loop), and
         # everything from it on is the safe state

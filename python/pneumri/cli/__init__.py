@@ -1,4 +1,9 @@
-"""The `pneumri` command line.
+"""The `pneumri` command line: the only package that knows flags and writes files.
+
+`pneumri.cli.<topic>` holds a topic's commands (argparse, checks of the flags,
+the files it writes, what it prints); the work itself is library code
+(`pneumri.simulate`, `pneumri.rt.run`, `pneumri.line` ...), which raises errors
+that name fields (`pneumri.errors.FieldError`), mapped here to the flags.
 
 Each topic module has a `register(subparsers)` function that adds its
 sub-commands and sets `func` on each parser; `func(args)` returns the exit code.
@@ -21,14 +26,43 @@ from pneumri.errors import InputError, RigFault
 
 #: modules (under `pneumri.`) that contribute sub-commands, in help order
 COMMAND_MODULES = [
-    "commands_sim",
-    "line.cli",
-    "rt.cli",
-    "force.cli",
-    "mri.cli",
-    "identify.cli",
-    "navigation.cli",
+    "cli.sim",
+    "cli.line",
+    "cli.rt",
+    "cli.force",
+    "cli.mri",
+    "cli.identify",
+    "cli.navigation",
 ]
+
+
+#: the library's field names (`pneumri.errors.InputError.field`) -> the flag that sets each
+FIELD_FLAGS = {
+    "rig": "--rig",
+    "overrides": "--set",
+    "controller": "--controller",
+    "controller_overrides": "--controller-set",
+    "controller_rig": "--controller-rig",
+    "profile": "--profile",
+    "hold_s": "--hold-s",
+    "component": "--component",
+    "faults": "--fault",
+}
+
+
+def flag_of(field: str | None, args: argparse.Namespace) -> str | None:
+    """The flag a library error's field came from: a parameter's own flag, or
+    `--set KEY` / `--controller-set KEY` for a key the user overrode; None
+    where the field is no flag's (a key inside a file: the message names the file)."""
+    if field is None:
+        return None
+    if field in FIELD_FLAGS:
+        return FIELD_FLAGS[field]
+    for attr, flag in (("overrides", "--set"), ("controller_overrides", "--controller-set")):
+        keys = {str(o).split("=", 1)[0].strip() for o in getattr(args, attr, None) or []}
+        if field in keys:
+            return f"{flag} {field}"
+    return None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -62,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except InputError as exc:
-        print(f"pneumri: error: {exc}", file=sys.stderr)
+        print(f"pneumri: error: {exc.named(flag_of(exc.field, args))}", file=sys.stderr)
         return 2
     except RigFault as exc:
         print(f"pneumri: fault: {exc}", file=sys.stderr)

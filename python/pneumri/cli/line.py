@@ -1,4 +1,5 @@
-"""CLI commands of the line models: line-response and fit-foptd."""
+"""CLI commands of the line models: line-response and fit-foptd (the responses
+themselves: `pneumri.line`, `pneumri.line.steps`)."""
 
 from __future__ import annotations
 
@@ -35,14 +36,6 @@ def register(sub) -> None:
                    help="take the delay as the front's arrival at this fraction of the step (e.g. 0.01) instead of the least-squares delay (default: least squares)")
     p.set_defaults(func=cmd_fit_foptd)
 
-
-
-def _gas(rig):
-    from pneumri.line.linear import Gas
-
-    return Gas(gas_constant_j_kg_k=rig["air.gas_constant_j_kg_k"], heat_capacity_ratio=rig["air.gamma"],
-               viscosity_pa_s=rig["air.viscosity_pa_s"], temperature_k=rig["air.temperature_k"],
-               prandtl_number=rig["air.prandtl_number"])
 
 
 def parse_models(values: list[str] | None, allowed: list[str], default: str, flag: str) -> list[str]:
@@ -113,22 +106,6 @@ def step_table(curves):
     return pd.DataFrame(table)
 
 
-def nominal_abs_pa(rig) -> float:
-    """The rig's nominal chamber pressure Pn as an absolute pressure [Pa]."""
-    return rig["supply.nominal_pa"] + (rig["supply.atmospheric_pa"] if rig["supply.pressure_reference"] == "gauge" else 0.0)
-
-
-def distributed_valve_line_step(rig, duration_s: float, dt_s: float):
-    """The rig's valve (eq. 1) and distributed line into the cap-side chamber at
-    mid-stroke, at the nominal pressure: (t, normalized response)."""
-    from pneumri import _core
-
-    volume = rig["cylinder.cap_dead_volume_m3"] + rig["cylinder.cap_area_m2"] * 0.5 * rig["cylinder.stroke_m"]
-    t, y = _core.line_step_response(rig._rig, rig["line.length_m"], rig["line.inner_diameter_m"], nominal_abs_pa(rig), volume,
-                                     1e3, duration_s, sample_dt_s=dt_s, with_valve=True)
-    return np.asarray(t), np.asarray(y)
-
-
 LINE_MODELS = ["distributed", "linear", "foptd"]
 
 
@@ -139,6 +116,7 @@ def cmd_line_response(args) -> int:
     from pneumri import _checks
     from pneumri._output import atomic_output_dir, check_output_dir
     from pneumri.errors import InputError
+    from pneumri.line.steps import nominal_abs_pa
     from pneumri.plots import plot_step_responses
     from pneumri.rig import load_rig
 
@@ -178,8 +156,9 @@ def cmd_line_response(args) -> int:
             label = f"distributed ({args.cells or rig['line.cells']} cells)"
         elif model == "linear":
             from pneumri.line.linear import frequency_response, step_response
+            from pneumri.line.steps import gas_of
 
-            gas = _gas(rig)
+            gas = gas_of(rig)
             t = np.linspace(0.0, duration, int(round(duration / 1e-4)) + 1)
             y = np.real(step_response(t, length, diameter, mean, volume, gas))
             f = np.linspace(0.1, 50.0, 500)

@@ -1,4 +1,7 @@
-"""CLI of the real-time runner: `run`, `virtual-rig`, `log summary`, `log export`."""
+"""CLI of the real-time runner: `run`, `virtual-rig`, `log summary`, `log export`.
+
+The run itself (`pneumri.rt.run`, the virtual rig it starts) is library code in
+`pneumri.rt.runner`; this module parses the flags and prints and writes files."""
 
 from __future__ import annotations
 
@@ -7,11 +10,11 @@ import json
 import math
 import os
 import signal
-import subprocess
 import sys
 from pathlib import Path
 
 from pneumri.errors import InputError, RigFault
+from pneumri.rt.runner import run_report
 
 
 def register(sub) -> None:
@@ -126,102 +129,6 @@ def _out(text: str) -> None:
         os.close(devnull)
 
 
-def start_virtual_rig(rig, faults: list[str] = (), timeout_s: float = 20.0, *, lockstep: bool = False, tissue: bool = False) -> tuple[subprocess.Popen, str, str]:
-    """Starts `python -m pneumri virtual-rig` on a free loopback port with `rig`.
-    Returns (process, address, "") (the last item was a temporary rig file; there is none now).
-
-    The rig TOML goes through the child's stdin, so no file is left behind
-    whatever happens to either process. The child dies with this process: it
-    watches its parent (`--parent-pid`: a parent-death signal plus a check in its
-    serve loop), so a `kill -9` of `pneumri run` does not leave it running. It
-    runs in its own session, so a Ctrl-C at the terminal reaches only the run,
-    which stops as an operator stop and then shuts the rig down."""
-    cmd = [sys.executable, "-m", "pneumri", "virtual-rig", "--rig-stdin", "--address", "127.0.0.1:0", "--quiet",
-           "--parent-pid", str(os.getpid())]
-    for spec in faults:
-        cmd += ["--fault", spec]
-    cmd += ["--lockstep"] * lockstep + ["--tissue"] * tissue
-    proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, start_new_session=True)
-    try:
-        proc.stdin.write(rig.to_toml())
-        proc.stdin.close()
-    except BrokenPipeError:
-        pass
-    line = proc.stdout.readline() if proc.stdout else ""
-    if " listening on " not in line:
-        proc.kill()
-        raise RigFault(f"the virtual rig did not start (exit code {proc.wait()})")
-    return proc, line.strip().rsplit(" ", 1)[-1], ""
-
-
-def stop_virtual_rig(proc: subprocess.Popen, address: str, rig_path: str) -> None:
-    from pneumri import _core
-
-    if proc.poll() is None:
-        try:
-            _core.virtual_rig_request(address, 5, timeout_s=0.5)  # SHUTDOWN
-        except Exception:
-            pass
-        try:
-            proc.wait(timeout=3)
-        except subprocess.TimeoutExpired:
-            proc.terminate()
-            try:
-                proc.wait(timeout=3)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-    if proc.stdout:
-        proc.stdout.close()
-    if rig_path:
-        try:
-            os.unlink(rig_path)
-        except OSError:
-            pass
-
-
-def run(rig="desai2011", controller="smc1", profile="fig6", *, backend=None, address=None, log=None,
-        duration_s=None, faults=(), status=False, live=None, lockstep=False, tissue=None) -> dict:
-    """Runs `controller` on `rig` in real time and returns the run report (a dict).
-
-    With `backend="virtual"` and no `address`, a virtual rig process is started
-    for the run and stopped after it (in lock-step with `lockstep`, with the
-    rig's phantom when `tissue`, None: for the insertion profile). A
-    supervisor fault is reported in the dict (`fault`, `fault_message`), not raised.
-    """
-    from pneumri import _core
-    from pneumri.controllers import load_controller
-    from pneumri.profiles import load_profile
-    from pneumri.rig import Rig, load_rig
-
-    rig = rig if isinstance(rig, Rig) else load_rig(rig)
-    ctrl = load_controller(controller)
-    prof = load_profile(profile) if not hasattr(profile, "_profile") else profile
-    chosen = backend or (rig["hardware.backend"] if _has(rig, "hardware.backend") else "mock")
-    proc = None
-    if chosen == "virtual" and address is None:
-        from pneumri.simulation import tissue_active
-
-        proc, address, rig_path = start_virtual_rig(rig, list(faults), lockstep=lockstep, tissue=tissue_active(prof, tissue))
-    elif faults:
-        raise InputError("--fault: only with a virtual rig started by this run (no --address); send faults to a running rig with its own --fault")
-    try:
-        return _core.rt_run(rig._rig, ctrl._cfg, prof._profile, backend=backend, address=address, live=live,
-                            log=None if log is None else str(log), duration_s=duration_s, status=status,
-                            controller_name=str(controller) if isinstance(controller, str) else ctrl.kind, lockstep=lockstep)
-    finally:
-        if proc is not None:
-            stop_virtual_rig(proc, address, rig_path)
-
-
-def _has(rig, key: str) -> bool:
-    try:
-        rig[key]
-        return True
-    except (KeyError, InputError):
-        return False
-
-
 def _check_run_flags(args) -> None:
     """Every flag of `run` checked before a rig is touched (exit 2, not a run fault)."""
     from pneumri import _checks
@@ -271,7 +178,7 @@ def _cmd_run(args) -> int:
     try:
         with log_file as log_tmp:
             try:
-                report = run(rig, controller, profile, live=args.live,
+                report = run_report(rig, controller, profile, live=args.live,
                              backend=args.backend, address=args.address, log=log_tmp, duration_s=args.duration_s,
                              faults=args.fault, status=not args.no_status and not args.json, lockstep=args.lockstep,
                              tissue={"auto": None, "on": True, "off": False}[args.tissue])
@@ -360,7 +267,7 @@ def cmd_log_export(args) -> int:
     from pneumri.rt.log import read_log
 
     check_output_file(args.out, args.overwrite)
-    df = read_log(args.file)
+    df = read_log(args.file).to_pandas()
     with atomic_output_file(args.out, args.overwrite) as tmp:
         if args.format == "csv":
             df.to_csv(tmp, index=False, float_format="%.9g")

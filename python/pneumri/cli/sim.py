@@ -1,4 +1,4 @@
-"""CLI commands of the simulator: simulate, compare, step-response."""
+"""CLI commands of the simulator: simulate, compare, sweep, step-response."""
 
 from __future__ import annotations
 
@@ -167,14 +167,15 @@ def cmd_simulate(args) -> int:
 
 def _load_controller_rig(name: str):
     """`--controller-rig`: a rig like `--rig`, its errors naming this flag."""
-    from pneumri.errors import InputError
+    from pneumri.errors import InputError, with_field
     from pneumri.rig import load_rig
 
     try:
         return load_rig(name)
     except InputError as e:
-        text = str(e)
-        raise InputError(text.replace("--rig:", "--controller-rig:", 1) if text.startswith("--rig:") else f"--controller-rig {name}: {text}") from None
+        if e.field == "rig" and str(e).startswith("rig:"):
+            raise with_field(e, "controller_rig") from None
+        raise InputError(f"controller_rig {name}: {e}", field="controller_rig") from None
 
 
 def _insertion_runs(rig, controller, profile, trace, compensate_hysteresis: bool, controller_rig=None) -> dict:
@@ -449,10 +450,10 @@ def cmd_step_response(args) -> int:
     import numpy as np
     import pandas as pd
 
-    from pneumri import _core
     from pneumri._output import atomic_output_dir, check_output_dir
     from pneumri.errors import InputError
-    from pneumri.line.cli import eq5_note, parse_models, read_measured, ringing_note, step_table
+    from pneumri.cli.line import eq5_note, parse_models, read_measured, ringing_note, step_table
+    from pneumri.line.steps import COMPONENTS, distributed_valve_line_step, valve_line_step
     from pneumri.plots import plot_step_responses
     from pneumri.rig import load_rig
 
@@ -472,14 +473,11 @@ def cmd_step_response(args) -> int:
     curves = []
     for model in models:
         if model == "distributed":
-            from pneumri.line.cli import distributed_valve_line_step
-
             td, yd = distributed_valve_line_step(rig, args.duration_s, args.dt_s)
             curves.append((model, "valve (eq. 1) + distributed line", td, yd))
         else:
-            t, y = _core.step_response(rig._rig, args.component, args.duration_s, args.dt_s)
-            eq = {"valve": "eq. 1", "line": "eq. 5", "valve+line": "eqs. 1 + 5"}[args.component]
-            curves.append((model, f"{args.component} ({eq})", np.asarray(t), np.asarray(y)))
+            t, y = valve_line_step(rig, args.component, args.duration_s, args.dt_s)
+            curves.append((model, f"{args.component} ({COMPONENTS[args.component]})", t, y))
     note = []
     if args.component != "valve":
         note.append(eq5_note(rig))

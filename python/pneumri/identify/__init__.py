@@ -4,7 +4,7 @@ mass, each value with a standard error (docs/identify.md).
 
 The fits take arrays in SI units, whether they came from a CSV file or an MCAP
 log (`pneumri.read_log`); `pneumri identify fit` is the command line.  Names
-are imported lazily, so that the CLI (which imports `pneumri.identify.cli`)
+are imported lazily, so that the CLI (which imports `pneumri.cli.identify`)
 starts without numpy and scipy."""
 
 from __future__ import annotations

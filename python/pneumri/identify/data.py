@@ -37,7 +37,7 @@ def read_table(path: str | Path):
     if p.suffix.lower() == ".mcap":
         from pneumri.rt.log import read_log
 
-        df = read_log(p)
+        df = read_log(p).to_pandas()
         if len(df) > 1 and "tick" in df.columns:
             # a log's t_s is the loop's clock; the commands are held one tick each,
             # so the records are sampled at the ticks: nominal times tick · T

@@ -160,7 +160,7 @@ class RtRobot:
 
     def start_up(self) -> bool:
         from pneumri import _core
-        from pneumri.rt.cli import start_virtual_rig
+        from pneumri.rt.runner import start_virtual_rig
 
         if self._run is not None and not self._run.state()["ended"]:
             return True
@@ -196,7 +196,7 @@ class RtRobot:
         return False
 
     def _end_run(self) -> None:
-        from pneumri.rt.cli import stop_virtual_rig
+        from pneumri.rt.runner import stop_virtual_rig
 
         if self._run is not None:
             try:

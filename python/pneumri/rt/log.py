@@ -90,40 +90,103 @@ def struct_error():
     return struct.error
 
 
-def read_log(path: str | os.PathLike):
-    """One row per tick as a pandas DataFrame, with the column names of a
-    simulation's `trace.csv` (`t_s`, `position_mm`, `p1_kpa`, ...) plus the
-    loop's own (`period_s`, `encoder_counts`, `overruns`, `supervisor`, ...).
+@dataclass(frozen=True)
+class LoggedProfile:
+    """The profile a log's run record names (its steps, not a loadable profile):
+    what `Trace.profile` is for a trace read from a log."""
 
-    `df.attrs` holds `run` (rig, controller, profile), `faults` (records) and
-    `truncated` (the writer did not finish the file).
+    name: str
+    initial_m: float
+    steps: list[tuple[float, float]]
+    end_s: float
+
+    def segments(self) -> list[tuple[float, float, float, float]]:
+        """(start_s, end_s, from_m, to_m) of each step."""
+        segs, prev = [], self.initial_m
+        times = [t for t, _ in self.steps]
+        for i, (t0, x) in enumerate(self.steps):
+            t1 = times[i + 1] if i + 1 < len(times) else self.end_s
+            segs.append((t0, t1, prev, x))
+            prev = x
+        return segs
+
+
+def _logged_profile(run: dict[str, Any]) -> LoggedProfile | None:
+    prof = run.get("profile")
+    if not prof:
+        return None
+    return LoggedProfile(str(prof.get("name", "")), float(prof.get("initial_m", math.nan)), [(float(t), float(x)) for t, x in prof.get("steps", [])],
+                         float(prof.get("end_s", 0.0)))
+
+
+def _metrics(log: Log):
+    """The step metrics of the ticks the supervisor passed (`Metrics`; no steps
+    for a run without a profile: `pneumri serve`'s live setpoints)."""
+    from pneumri import _core
+    from pneumri.trace import Metrics
+
+    prof = _logged_profile(log.run)
+    ok = [t for t in log.ticks if t.get("supervisor") == "ok"]
+    if prof is None or not ok:
+        return Metrics(steps=[], max_final_error_m=math.nan, max_p2p_oscillation_m=math.nan, all_settled=False)
+    t = [float(r["t"]) for r in ok]
+    x = [float(r["position"]) for r in ok]
+    # the encoder count (the p2p's "reached the setpoint" band) from any tick off zero
+    count_m = next((float(r["position"]) / float(r["encoder_counts"]) for r in ok if r.get("encoder_counts")), 0.0)
+    x_true = [float(r["position_true"]) if r.get("position_true") is not None else math.nan for r in ok]
+    return Metrics.from_core(_core.rt_metrics(t, x, prof.segments(), count_m, x_true))
+
+
+def _trace(log: Log, metrics=None, run_info: dict[str, Any] | None = None):
+    """The `Trace` of a decoded log: every signal (NaN where a tick has none)
+    and the loop's own fields, SI units."""
+    import numpy as np
+
+    from pneumri import _core
+    from pneumri.trace import Trace
+
+    units = dict(_core.RT_TICK_FIELDS)
+    signals: dict[str, Any] = {}
+    for s in SIGNALS:
+        signals[s.name] = np.array([np.nan if (v := t.get(s.name)) is None else v for t in log.ticks], dtype=float)
+    for name, _column, _scale in RT_COLUMNS:
+        values = [t.get(name) for t in log.ticks]
+        if name == "supervisor":
+            signals[name] = np.array(values, dtype=object)
+        elif name in ("tick", "encoder_counts", "overruns", "read_status"):
+            signals[name] = np.array(values, dtype=np.int64)
+        else:
+            signals[name] = np.array([np.nan if v is None else v for v in values], dtype=float)
+    t = signals["t"]
+    prof = _logged_profile(log.run)
+    return Trace(signals, metrics if metrics is not None else _metrics(log), controller=str(log.run.get("controller", "")),
+                 rig=str(log.run.get("rig", "")), profile=prof if prof is not None else LoggedProfile("live setpoints", math.nan, [], math.nan),
+                 simulated_time_s=float(t[-1]) if len(t) else 0.0, wall_time_s=float(t[-1]) if len(t) else 0.0,
+                 extra_columns={name: (column, scale, units.get(name, "")) for name, column, scale in RT_COLUMNS},
+                 error_columns=False, run_info=run_info,
+                 log_info={"run": log.run, "faults": log.faults, "end": log.end, "truncated": log.truncated})
+
+
+def read_log(path: str | os.PathLike):
+    """A run log as a `Trace`: one sample per tick, the simulator's signals
+    (SI: `position` in m, NaN where the run has no such signal) plus the loop's
+    own (`period`, `encoder_counts`, `overruns`, `supervisor`, ...), the step
+    metrics of the logged profile (`.metrics()`), and the log's records in
+    `log_info` (`run`: rig, controller, profile; `faults`; `end`; `truncated`:
+    the writer did not finish the file).
+
+    `.to_pandas()` gives one row per tick with the column names of a
+    simulation's `trace.csv` (`t_s`, `position_mm`, `p1_kpa`, ...) and the loop's
+    (`period_s`, `encoder_counts`, ...), the records in `df.attrs`: the frame
+    `read_log` returned before (and `pneumri log export` writes).
 
     Examples
     --------
-    >>> df = pneumri.read_log("run.mcap")          # doctest: +SKIP
-    >>> df["position_mm"].iloc[-1]                  # doctest: +SKIP
+    >>> trace = pneumri.read_log("run.mcap")        # doctest: +SKIP
+    >>> trace["position"][-1]                       # doctest: +SKIP
+    >>> trace.to_pandas()["position_mm"].iloc[-1]   # doctest: +SKIP
     """
-    import numpy as np
-    import pandas as pd
-
-    log = load(path)
-    data: dict[str, Any] = {}
-    for s in SIGNALS:
-        data[s.column] = np.array([np.nan if (v := t.get(s.name)) is None else v for t in log.ticks], dtype=float) * s.scale
-    for name, column, scale in RT_COLUMNS:
-        values = [t.get(name) for t in log.ticks]
-        if name == "supervisor":
-            data[column] = values
-        elif name in ("tick", "encoder_counts", "overruns", "read_status"):
-            data[column] = np.array(values, dtype=np.int64)
-        else:
-            data[column] = np.array([np.nan if v is None else v for v in values], dtype=float) * scale
-    df = pd.DataFrame(data)
-    df.attrs["run"] = log.run
-    df.attrs["faults"] = log.faults
-    df.attrs["end"] = log.end
-    df.attrs["truncated"] = log.truncated
-    return df
+    return _trace(load(path))
 
 
 def summary(path: str | os.PathLike) -> dict[str, Any]:
@@ -136,34 +199,15 @@ def summary(path: str | os.PathLike) -> dict[str, Any]:
     """
     import numpy as np
 
-    from pneumri import _core
-    from pneumri.trace import Metrics
-
     log = load(path)
     periods = np.array([t["period"] for t in log.ticks if t.get("period") is not None], dtype=float)
-    ok = [t for t in log.ticks if t.get("supervisor") == "ok"]
     prof = log.run.get("profile", {})
     end_s = float(prof.get("end_s", 0.0))
     expected = int(np.floor(end_s * float(log.run.get("rate_hz", 500.0)) + 1e-9)) + 1 if prof else None
     if prof and end_s == 0.0 and log.end and log.end.get("expected_ticks") is not None:
         # live setpoints (`pneumri serve`): no profile end, the run lasted until it was stopped
         expected = int(log.end["expected_ticks"])
-    steps: list[dict[str, Any]] = []
-    if prof and ok:
-        seg = []
-        prev = float(prof["initial_m"])
-        times = [float(t) for t, _ in prof["steps"]]
-        for i, (t0, x) in enumerate(prof["steps"]):
-            t1 = times[i + 1] if i + 1 < len(times) else end_s
-            seg.append((float(t0), t1, prev, float(x)))
-            prev = float(x)
-        t = [float(r["t"]) for r in ok]
-        x = [float(r["position"]) for r in ok]
-        # the encoder count (the p2p's "reached the setpoint" band) from any tick off zero
-        count_m = next((float(r["position"]) / float(r["encoder_counts"]) for r in ok if r.get("encoder_counts")), 0.0)
-        x_true = [float(r["position_true"]) if r.get("position_true") is not None else math.nan for r in ok]
-        m = Metrics.from_core(_core.rt_metrics(t, x, seg, count_m, x_true)).to_dict()
-        steps = m["steps"]
+    steps = _metrics(log).to_dict()["steps"] if prof else []
     last_overruns = int(log.ticks[-1]["overruns"]) if log.ticks else 0
 
     def q(p: float) -> float | None:

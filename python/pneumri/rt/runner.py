@@ -1,0 +1,159 @@
+"""Running a controller on a rig in real time from Python: `run`, and the
+virtual rig process it starts (`start_virtual_rig`, `stop_virtual_rig`).
+The `pneumri run` command (pneumri.cli.rt) is a thin layer over `run`."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+from pneumri.errors import FieldError, InputError, RigFault
+
+
+def start_virtual_rig(rig, faults: list[str] = (), timeout_s: float = 20.0, *, lockstep: bool = False, tissue: bool = False) -> tuple[subprocess.Popen, str, str]:
+    """Starts `python -m pneumri virtual-rig` on a free loopback port with `rig`.
+    Returns (process, address, "") (the last item was a temporary rig file; there is none now).
+
+    The rig TOML goes through the child's stdin, so no file is left behind
+    whatever happens to either process. The child dies with this process: it
+    watches its parent (`--parent-pid`: a parent-death signal plus a check in its
+    serve loop), so a `kill -9` of `pneumri run` does not leave it running. It
+    runs in its own session, so a Ctrl-C at the terminal reaches only the run,
+    which stops as an operator stop and then shuts the rig down."""
+    cmd = [sys.executable, "-m", "pneumri", "virtual-rig", "--rig-stdin", "--address", "127.0.0.1:0", "--quiet",
+           "--parent-pid", str(os.getpid())]
+    for spec in faults:
+        cmd += ["--fault", spec]
+    cmd += ["--lockstep"] * lockstep + ["--tissue"] * tissue
+    proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        proc.stdin.write(rig.to_toml())
+        proc.stdin.close()
+    except BrokenPipeError:
+        pass
+    line = proc.stdout.readline() if proc.stdout else ""
+    if " listening on " not in line:
+        proc.kill()
+        raise RigFault(f"the virtual rig did not start (exit code {proc.wait()})")
+    return proc, line.strip().rsplit(" ", 1)[-1], ""
+
+
+def stop_virtual_rig(proc: subprocess.Popen, address: str, rig_path: str) -> None:
+    from pneumri import _core
+
+    if proc.poll() is None:
+        try:
+            _core.virtual_rig_request(address, 5, timeout_s=0.5)  # SHUTDOWN
+        except Exception:
+            pass
+        try:
+            proc.wait(timeout=3)
+        except subprocess.TimeoutExpired:
+            proc.terminate()
+            try:
+                proc.wait(timeout=3)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+    if proc.stdout:
+        proc.stdout.close()
+    if rig_path:
+        try:
+            os.unlink(rig_path)
+        except OSError:
+            pass
+
+
+def run(rig="desai2011", controller="smc1", profile="fig6", *, backend=None, address=None, log=None,
+        duration_s=None, faults=(), status=False, live=None, lockstep=False, tissue=None, record=True):
+    """Runs `controller` on `rig` in real time and returns its `Trace`: every
+    tick's signals (read back from the run's MCAP log: `log`, or a temporary
+    file removed afterwards), `.metrics()` the loop's step metrics and
+    `.run_info` the run report (ticks, overruns, jitter, fault, ...; also
+    readable as ``trace["ticks"]``, the dict this returned before).
+
+    With `record=False` no temporary log is written: the trace has no signals,
+    only `run_info` and the metrics. A tick whose log record the writer had to
+    drop (`run_info["dropped_records"]`) is missing from the signals.
+
+    Other parameters as `run_report`.
+    """
+    import tempfile
+
+    from pneumri.trace import Metrics
+
+    kept = None
+    if log is None and record:
+        kept = tempfile.TemporaryDirectory(prefix="pneumri-run-")
+        log = os.path.join(kept.name, "run.mcap")
+    try:
+        report = run_report(rig, controller, profile, backend=backend, address=address, log=log, duration_s=duration_s, faults=faults,
+                            status=status, live=live, lockstep=lockstep, tissue=tissue)
+        metrics = Metrics.from_core(report["metrics"])
+        if log is not None:
+            from pneumri.rt.log import _trace, load
+
+            try:
+                decoded = load(log)
+            except InputError:  # the run stopped before its first record
+                decoded = None
+            if decoded is not None:
+                return _trace(decoded, metrics, report)
+        return _empty_trace(rig, controller, profile, metrics, report)
+    finally:
+        if kept is not None:
+            kept.cleanup()
+
+
+def _empty_trace(rig, controller, profile, metrics, report):
+    """The trace of a run with no recorded ticks: its report and metrics only."""
+    from pneumri.trace import Trace
+
+    return Trace({}, metrics, controller=str(controller) if isinstance(controller, str) else getattr(controller, "kind", str(controller)),
+                 rig=getattr(rig, "name", str(rig)), profile=getattr(profile, "name", profile), simulated_time_s=0.0,
+                 wall_time_s=float(report.get("duration_s") or 0.0), error_columns=False, run_info=report)
+
+
+def run_report(rig="desai2011", controller="smc1", profile="fig6", *, backend=None, address=None, log=None,
+               duration_s=None, faults=(), status=False, live=None, lockstep=False, tissue=None) -> dict:
+    """Runs `controller` on `rig` in real time and returns the run report (a dict):
+    what `pneumri run` prints (`run` returns it in its trace's `run_info`).
+
+    With `backend="virtual"` and no `address`, a virtual rig process is started
+    for the run and stopped after it (in lock-step with `lockstep`, with the
+    rig's phantom when `tissue`, None: for the insertion profile). A
+    supervisor fault is reported in the dict (`fault`, `fault_message`), not raised.
+    """
+    from pneumri import _core
+    from pneumri.controllers import load_controller
+    from pneumri.profiles import load_profile
+    from pneumri.rig import Rig, load_rig
+
+    rig = rig if isinstance(rig, Rig) else load_rig(rig)
+    ctrl = load_controller(controller)
+    prof = load_profile(profile) if not hasattr(profile, "_profile") else profile
+    chosen = backend or (rig["hardware.backend"] if _has(rig, "hardware.backend") else "mock")
+    proc = None
+    if chosen == "virtual" and address is None:
+        from pneumri.simulation import tissue_active
+
+        proc, address, rig_path = start_virtual_rig(rig, list(faults), lockstep=lockstep, tissue=tissue_active(prof, tissue))
+    elif faults:
+        raise FieldError("faults", list(faults), "faults only with a virtual rig started by this run (backend 'virtual', no address); "
+                         "send faults to a running rig with its own faults (`pneumri virtual-rig --fault`)")
+    try:
+        return _core.rt_run(rig._rig, ctrl._cfg, prof._profile, backend=backend, address=address, live=live,
+                            log=None if log is None else str(log), duration_s=duration_s, status=status,
+                            controller_name=str(controller) if isinstance(controller, str) else ctrl.kind, lockstep=lockstep)
+    finally:
+        if proc is not None:
+            stop_virtual_rig(proc, address, rig_path)
+
+
+def _has(rig, key: str) -> bool:
+    try:
+        rig[key]
+        return True
+    except (KeyError, InputError):
+        return False
