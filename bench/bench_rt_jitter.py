@@ -19,7 +19,7 @@ import tempfile
 import numpy as np
 
 import pneumri
-from pneumri.rt.runner import run
+from pneumri.rt.runner import run_report
 from pneumri.rt.jitter import sleep_loop
 
 
@@ -51,7 +51,7 @@ def main() -> int:
         for rate in args.rates:
             nominal = 1.0 / rate
             rig = pneumri.load_rig("desai2011", [f"control.rate_hz={rate}", "simulation.substep_hz=10000.0"])
-            r = run(rig, "smc1", prof, backend="mock")
+            r = run_report(rig, "smc1", prof, backend="mock")
             ref = sleep_loop(rate, args.seconds, fifo_priority=80 if r["fifo"] else 0)
             print(f"\n{rate:.0f} Hz, {args.seconds:g} s; loop: SCHED_FIFO {'granted' if r['fifo'] else 'refused'}, "
                   f"memory {'locked' if r['memory_locked'] else 'not locked'}; reference: SCHED_FIFO "

@@ -113,6 +113,16 @@ class Rig:
         return f"Rig(name={self.name!r}, source={self.source!r})"
 
 
+def load_rig_as(name_or_path: str | os.PathLike, field: str) -> Rig:
+    """`load_rig` for a parameter other than `rig` (`controller_rig`): its errors name `field`."""
+    try:
+        return load_rig(name_or_path)
+    except InputError as exc:
+        if exc.field == "rig":
+            raise with_field(exc, field) from None
+        raise InputError(f"{field} {name_or_path}: {exc}", field=field) from None
+
+
 def load_rig(name_or_path: str | os.PathLike | Rig = "desai2011", overrides: Mapping[str, Any] | Iterable[str] | None = None) -> Rig:
     """Load a rig by built-in name (``"desai2011"``) or TOML path.
 

@@ -8,7 +8,7 @@ from typing import Any, Iterable, Sequence
 from pneumri.controllers import ControllerConfig, load_controller
 from pneumri.errors import InputError
 from pneumri.profiles import Profile, load_profile
-from pneumri.rig import Rig, load_rig
+from pneumri.rig import Rig, load_rig, load_rig_as
 from pneumri.trace import Metrics, Trace
 
 
@@ -117,7 +117,7 @@ def _controller_rig(controller_rig: Rig | str | None, plant: Rig, kind: str | No
                          "or use a built-in name, a controller file or a ControllerConfig")
     if not (isinstance(controller_rig, (Rig, str)) or hasattr(controller_rig, "__fspath__")):
         raise InputError(f"controller_rig: got {controller_rig!r}; allowed: None, a Rig, a built-in rig name or a rig file")
-    design = controller_rig if isinstance(controller_rig, Rig) else load_rig(controller_rig)
+    design = controller_rig if isinstance(controller_rig, Rig) else load_rig_as(controller_rig, "controller_rig")
     if design["control.rate_hz"] != plant["control.rate_hz"]:
         raise InputError(f"controller_rig: control.rate_hz is {design['control.rate_hz']:g} Hz, the plant rig's is {plant['control.rate_hz']:g} Hz; "
                          "allowed: the same control rate (the controller runs at the plant's tick)")

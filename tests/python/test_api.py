@@ -43,6 +43,8 @@ FIELD_CASES = {
     "override-value": (lambda: pneumri.load_rig("desai2011", {"piston.mass_kg": -1.0}), "piston.mass_kg", "--set piston.mass_kg",
                        ["--set", "piston.mass_kg=-1"]),
     "profile": (lambda: pneumri.load_profile("no_such_profile"), "profile", "--profile", ["--profile", "no_such_profile"]),
+    "controller-rig": (lambda: pneumri.simulate("desai2011", "smc1", "fig6", controller_rig="no_such_rig"), "controller_rig", "--controller-rig",
+                       ["--controller-rig", "no_such_rig"]),
     "controller": (lambda: pneumri.load_controller("no_such_controller"), "controller", "--controller", ["--controller", "no_such_controller"]),
     "controller-override": (lambda: pneumri.load_controller("smc1", ["amplitude_pa"]), "controller_overrides", "--controller-set",
                             ["--controller-set", "amplitude_pa"]),
@@ -96,6 +98,9 @@ def test_faults_without_a_rig_of_its_own_are_a_field():
     exc = _error(pneumri.run, "desai2011", "smc1", "fig6", backend="mock", faults=["encoder_glitch@0.1"])
     assert exc.field == "faults" and "--" not in str(exc).split(";")[0], str(exc)
     assert flag_of("faults", None) == "--fault"
+    # a fault the rig does not know is caught before any rig process starts
+    exc = _error(pneumri.run, "desai2011", "smc1", "fig6", backend="virtual", faults=["bogus@1"])
+    assert exc.field == "faults" and str(exc).startswith("faults: got 'bogus'; allowed: one of ") and "encoder_glitch" in str(exc)
 
 
 def test_a_key_set_in_a_file_is_not_mapped_to_set(tmp_path):

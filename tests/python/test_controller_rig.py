@@ -56,8 +56,10 @@ def test_same_as_the_sweeps_known_rig_path(runs):
 
 
 def test_controller_rig_bad_input_names_the_argument():
-    with pytest.raises(InputError, match="--rig"):
+    # the library names its parameter, not a flag (the CLI's --controller-rig: test_api.py)
+    with pytest.raises(InputError, match="^controller_rig: got 'nosuch'") as info:
         pneumri.simulate("desai2011", "smc1", "fig6", controller_rig="nosuch")
+    assert info.value.field == "controller_rig" and "--" not in str(info.value)
     with pytest.raises(InputError, match="controller_rig"):
         pneumri.simulate("desai2011", "smc1", "fig6", controller_rig=pneumri.load_rig("desai2011", {"control.rate_hz": 1000.0}))
     with pytest.raises(InputError, match="controller_rig"):

@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 from pneumri.errors import InputError, RigFault
+from pneumri.rt.runner import parse_fault as _parse_fault
 from pneumri.rt.runner import run_report
 
 
@@ -62,28 +63,6 @@ def register(sub) -> None:
     q.add_argument("--out", required=True, help="output file (.csv or .parquet)")
     q.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     q.set_defaults(func=cmd_log_export)
-
-
-def _parse_fault(spec: str) -> tuple[str, float, float]:
-    from pneumri import _core
-
-    names = list(_core.RT_FAULT_NAMES)
-    try:
-        name, rest = spec.split("@", 1)
-        at, _, param = rest.partition(":")
-        t = float(at)
-        value = float(param) if param else math.nan
-    except ValueError:
-        raise InputError(f"--fault: got {spec!r}; allowed: NAME@T_S[:PARAM] with NAME one of {', '.join(names)}") from None
-    if name not in names:
-        raise InputError(f"--fault: got {name!r}; allowed: one of {', '.join(names)}")
-    from pneumri import _checks
-
-    if not (math.isfinite(t) and 0.0 <= t <= _checks.FAULT_T_S_MAX):
-        raise InputError(f"--fault: got {spec!r}, time {at!r}; allowed: NAME@T_S with T_S a plant time in [0, {_checks.FAULT_T_S_MAX:g}] s")
-    if param and not math.isfinite(value):
-        raise InputError(f"--fault: got {spec!r}, parameter {param!r}; allowed: a finite number after the ':'")
-    return name, t, value
 
 
 def cmd_virtual_rig(args) -> int:

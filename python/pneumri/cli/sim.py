@@ -167,15 +167,9 @@ def cmd_simulate(args) -> int:
 
 def _load_controller_rig(name: str):
     """`--controller-rig`: a rig like `--rig`, its errors naming this flag."""
-    from pneumri.errors import InputError, with_field
-    from pneumri.rig import load_rig
+    from pneumri.rig import load_rig_as
 
-    try:
-        return load_rig(name)
-    except InputError as e:
-        if e.field == "rig" and str(e).startswith("rig:"):
-            raise with_field(e, "controller_rig") from None
-        raise InputError(f"controller_rig {name}: {e}", field="controller_rig") from None
+    return load_rig_as(name, "controller_rig")
 
 
 def _insertion_runs(rig, controller, profile, trace, compensate_hysteresis: bool, controller_rig=None) -> dict:

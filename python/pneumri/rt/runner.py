@@ -4,11 +4,35 @@ The `pneumri run` command (pneumri.cli.rt) is a thin layer over `run`."""
 
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
 
 from pneumri.errors import FieldError, InputError, RigFault
+
+
+def parse_fault(spec: str) -> tuple[str, float, float]:
+    """A fault to inject into a virtual rig, "NAME@T_S[:PARAM]": (name, plant time [s], parameter or NaN)."""
+    from pneumri import _core
+
+    names = list(_core.RT_FAULT_NAMES)
+    try:
+        name, rest = spec.split("@", 1)
+        at, _, param = rest.partition(":")
+        t = float(at)
+        value = float(param) if param else math.nan
+    except ValueError:
+        raise FieldError("faults", spec, f"NAME@T_S[:PARAM] with NAME one of {', '.join(names)}") from None
+    if name not in names:
+        raise FieldError("faults", name, f"one of {', '.join(names)}")
+    from pneumri import _checks
+
+    if not (math.isfinite(t) and 0.0 <= t <= _checks.FAULT_T_S_MAX):
+        raise FieldError("faults", spec, f"NAME@T_S with T_S a plant time in [0, {_checks.FAULT_T_S_MAX:g}] s", f"time {at!r}")
+    if param and not math.isfinite(value):
+        raise FieldError("faults", spec, "a finite number after the ':'", f"parameter {param!r}")
+    return name, t, value
 
 
 def start_virtual_rig(rig, faults: list[str] = (), timeout_s: float = 20.0, *, lockstep: bool = False, tissue: bool = False) -> tuple[subprocess.Popen, str, str]:
@@ -134,6 +158,8 @@ def run_report(rig="desai2011", controller="smc1", profile="fig6", *, backend=No
     ctrl = load_controller(controller)
     prof = load_profile(profile) if not hasattr(profile, "_profile") else profile
     chosen = backend or (rig["hardware.backend"] if _has(rig, "hardware.backend") else "mock")
+    for spec in faults:
+        parse_fault(spec)
     proc = None
     if chosen == "virtual" and address is None:
         from pneumri.simulation import tissue_active
