@@ -108,6 +108,27 @@ def simulate(rig: Rig | str = "desai2011", controller: Any = "smc1", profile: Pr
                  controller_kind=kind, rig_label=rig.label)
 
 
+def insertion_runs(rig, controller, profile, trace, compensate_hysteresis: bool, controller_rig=None) -> dict:
+    """A needle insertion's companion run with the opposite force feed-forward
+    setting, the compensated force and the insertion metrics (`pneumri simulate`
+    with tissue): {"ff", "no_ff", "other", "other_csv", "compensated", "metrics"}."""
+    from pneumri.insertion import compensated_force, insertion_metrics
+
+    ff_on = bool(controller.params.get("force_feedforward", True))
+    other_cfg = controller.with_overrides({"force_feedforward": not ff_on})
+    other = simulate(rig, other_cfg, profile, controller_rig, tissue=True, compensate_hysteresis=compensate_hysteresis)
+    ff, no_ff = (trace, other) if ff_on else (other, trace)
+    compensated = compensated_force(ff, rig, compensate_hysteresis)
+    return {
+        "ff": ff,
+        "no_ff": no_ff,
+        "other": other,
+        "other_csv": "trace_no_ff.csv" if ff_on else "trace_ff.csv",
+        "compensated": compensated,
+        "metrics": insertion_metrics(ff, no_ff, compensated),
+    }
+
+
 def _controller_rig(controller_rig: Rig | str | None, plant: Rig, kind: str | None) -> Rig | None:
     """The rig a controller is built for, checked against the plant it runs on (None: the plant itself)."""
     if controller_rig is None:

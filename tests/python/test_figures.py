@@ -229,7 +229,7 @@ def _result(p2p_mm: float, final_mm: float = 0.2, settled: bool = True) -> dict:
 
 
 def test_a_failed_claim_says_what_the_claim_is_and_which_numbers_break_it():
-    from pneumri.cli.sim import claims
+    from pneumri.claims import claims
 
     rows = {r[0]: r for r in claims({"smc1": _result(1.65), "smc2": _result(2.77), "smc3": _result(1.27, final_mm=1.2, settled=False)})}
     best = rows["SMC I has the smallest oscillation of the three"]

@@ -1,14 +1,17 @@
-"""CLI commands of the simulator: simulate, compare, sweep, step-response."""
+"""CLI commands of the simulator: simulate, compare, sweep, step-response.
+
+The paper's claims that `compare` checks are `pneumri.claims`."""
 
 from __future__ import annotations
 
 import argparse
 import contextlib
 import json
-import math
 from pathlib import Path
 
 from pneumri._output import add_overwrite_flag
+from pneumri.claims import FINAL_ERROR_LIMIT_MM, P2P_LIMIT_MM, claims
+from pneumri.claims import fmt_mm as _fmt
 
 
 def _add_rig_args(p: argparse.ArgumentParser) -> None:
@@ -125,7 +128,7 @@ def cmd_simulate(args) -> int:
     from pneumri.rig import load_rig
     from pneumri.simulation import simulate
 
-    from pneumri.simulation import tissue_active
+    from pneumri.simulation import insertion_runs, tissue_active
 
     check_output_dir(args.out, args.overwrite)
     _check_profile_flags(args)
@@ -139,7 +142,7 @@ def cmd_simulate(args) -> int:
     extra: dict = {}
     insertion = None
     if with_tissue:
-        insertion = _insertion_runs(rig, controller, profile, trace, args.compensate_hysteresis, controller_rig)
+        insertion = insertion_runs(rig, controller, profile, trace, args.compensate_hysteresis, controller_rig)
         extra = {"tissue": True, "hysteresis_compensation": args.compensate_hysteresis, **insertion["metrics"]}
     with atomic_output_dir(args.out, args.overwrite) as out:
         doc = _write_run(out, trace, extra)
@@ -170,95 +173,6 @@ def _load_controller_rig(name: str):
     from pneumri.rig import load_rig_as
 
     return load_rig_as(name, "controller_rig")
-
-
-def _insertion_runs(rig, controller, profile, trace, compensate_hysteresis: bool, controller_rig=None) -> dict:
-    """The companion run with the opposite force feed-forward setting and the insertion metrics."""
-    from pneumri.insertion import compensated_force, insertion_metrics
-    from pneumri.simulation import simulate
-
-    ff_on = bool(controller.params.get("force_feedforward", True))
-    other_cfg = controller.with_overrides({"force_feedforward": not ff_on})
-    other = simulate(rig, other_cfg, profile, controller_rig, tissue=True, compensate_hysteresis=compensate_hysteresis)
-    ff, no_ff = (trace, other) if ff_on else (other, trace)
-    compensated = compensated_force(ff, rig, compensate_hysteresis)
-    return {
-        "ff": ff,
-        "no_ff": no_ff,
-        "other": other,
-        "other_csv": "trace_no_ff.csv" if ff_on else "trace_ff.csv",
-        "compensated": compensated,
-        "metrics": insertion_metrics(ff, no_ff, compensated),
-    }
-
-
-def _fmt(x) -> str:
-    return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.3f}"
-
-
-#: the paper's claims (Sec. V) checked by `compare`: (controller, what, limit [mm])
-P2P_LIMIT_MM = {"smc1": 2.5, "smc2": 5.0, "smc3": 5.0}
-FINAL_ERROR_LIMIT_MM = 1.0
-
-#: what each claim says, in our words, with where the paper makes it
-CLAIM_SOURCES = {
-    "final_error": "Sec. V: the experiments show a position accuracy better than 1 mm (the MR images' resolution) after every step of Fig. 6.",
-    "p2p": "Sec. V: the peak-to-peak oscillation before the slider stabilizes at the target stays below 2.5 mm for SMC I and 5 mm for SMC II and III.",
-    "settled": "Sec. V: the controllers give stable position control: after each step the slider comes to rest (stick-slip ends) near the target.",
-    "one_mm": "Sec. V: the 1 mm step at 50.8 mm in Fig. 6 verifies the desired 1 mm resolution.",
-    "best": "Sec. V: among the three sliding-mode controllers SMC I performs best, with the more uniform step response and the smaller oscillation.",
-}
-
-
-def _step_name(s: dict) -> str:
-    return f"{s['from_mm']:.1f} → {s['to_mm']:.1f} mm"
-
-
-def claims(results: dict) -> list[tuple[str, bool, str, str, str]]:
-    """The paper's claims against compare results {controller: metrics dict}:
-    (claim, passed, measured, what the paper says and where, why it fails: the
-    numbers that break it, empty on a PASS)."""
-    from pneumri.trace import controller_label
-
-    rows = []
-    for name, limit in P2P_LIMIT_MM.items():
-        m = results.get(name)
-        if m is None:
-            continue
-        label = controller_label(name)
-        steps = m["steps"]
-        errs = [s["final_error_mm"] for s in steps]
-        bad = [s for s in steps if s["final_error_mm"] >= FINAL_ERROR_LIMIT_MM]
-        rows.append((f"{label}: final error < {FINAL_ERROR_LIMIT_MM:g} mm at every step", not bad, f"max {max(errs):.3f} mm",
-                     CLAIM_SOURCES["final_error"],
-                     "; ".join(f"step {_step_name(s)} ends {s['final_error_mm']:.3f} mm from the setpoint" for s in bad)))
-        p2p = m["max_p2p_oscillation_mm"]
-        ok = p2p is not None and p2p < limit
-        over = [s for s in steps if s["p2p_oscillation_mm"] is None or s["p2p_oscillation_mm"] >= limit]
-        rows.append((f"{label}: peak-to-peak oscillation before settling < {limit:g} mm", ok, f"max {_fmt(p2p)} mm",
-                     CLAIM_SOURCES["p2p"],
-                     "" if ok else "; ".join(f"step {_step_name(s)} oscillates {_fmt(s['p2p_oscillation_mm'])} mm peak to peak (limit {limit:g} mm)" for s in over)))
-        unsettled = [s for s in steps if not s["settled"]]
-        rows.append((f"{label}: every step comes to rest", m["all_settled"], f"{len(steps) - len(unsettled)}/{len(steps)} steps",
-                     CLAIM_SOURCES["settled"],
-                     "" if m["all_settled"] else "never at rest before the next step: " + ", ".join(_step_name(s) for s in unsettled)))
-        small = [s for s in steps if 0.5 <= abs(s["to_mm"] - s["from_mm"]) <= 2.0]
-        if small:
-            e = small[0]["final_error_mm"]
-            rows.append((f"{label}: the 1 mm step is reached within 1 mm", e < 1.0, f"error {e:.3f} mm", CLAIM_SOURCES["one_mm"],
-                         "" if e < 1.0 else f"step {_step_name(small[0])} ends {e:.3f} mm from the setpoint"))
-    if all(n in results for n in P2P_LIMIT_MM):
-        p = {n: results[n]["max_p2p_oscillation_mm"] for n in P2P_LIMIT_MM}
-        best = p["smc1"] is not None and all(v is None or p["smc1"] <= v for v in p.values())
-        why = ""
-        if not best:
-            worst = max(results["smc1"]["steps"], key=lambda s: s["p2p_oscillation_mm"] or 0.0)
-            beaten = [n for n, v in p.items() if n != "smc1" and v is not None and (p["smc1"] is None or v < p["smc1"])]
-            why = (f"SMC I's largest oscillation, {_fmt(p['smc1'])} mm at step {_step_name(worst)}, is above "
-                   + " and ".join(f"{controller_label(n)}'s largest, {_fmt(p[n])} mm" for n in beaten))
-        rows.append(("SMC I has the smallest oscillation of the three", best,
-                     ", ".join(f"{controller_label(k)} {_fmt(v)} mm" for k, v in p.items()), CLAIM_SOURCES["best"], why))
-    return rows
 
 
 def cmd_compare(args) -> int:
