@@ -222,3 +222,18 @@ def test_every_core_signal_has_its_display_column():
 
     assert [name for name, _unit in _core.SIGNALS if name not in DISPLAY] == []
     assert len({s.column for s in SIGNALS}) == len(SIGNALS)
+
+
+def test_mri_library_errors_name_fields(tmp_path):
+    from pneumri.mri.regions import load_regions
+    from pneumri.mri.snr import snr_loss
+
+    exc = _error(snr_loss, 10.0, 10.0, threshold_pct=-1)
+    assert exc.field == "threshold_pct" and "--" not in str(exc)
+    assert exc.named(flag_of(exc.field, None)) == "--threshold: got -1; allowed: 0 to 100 [%]"
+    bad = tmp_path / "rois.toml"
+    bad.write_text("[regions.air]\nshape = 'hexagon'\n")
+    for path in (tmp_path / "missing.toml", bad):
+        exc = _error(load_regions, path)
+        assert exc.field == "rois" and str(exc).startswith("rois") and "--" not in str(exc), str(exc)
+        assert exc.named(flag_of(exc.field, None)).startswith("--rois")

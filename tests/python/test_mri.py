@@ -319,8 +319,9 @@ def test_snr_loss_formula_and_threshold():
     assert snr_loss(50, 55).loss_pct == pytest.approx(-10.0) and snr_loss(50, 55).passed
     with pytest.raises(InputError, match="baseline SNR"):
         snr_loss(0.0, 10.0)
-    with pytest.raises(InputError, match="--threshold"):
+    with pytest.raises(InputError, match="^threshold_pct: got -1; allowed: 0 to 100") as info:
         snr_loss(10.0, 10.0, threshold_pct=-1)
+    assert info.value.field == "threshold_pct"
 
 
 def test_snr_loss_from_results(synth):

@@ -47,6 +47,14 @@ FIELD_FLAGS = {
     "hold_s": "--hold-s",
     "component": "--component",
     "faults": "--fault",
+    # pneumri mri
+    "frame": "--frame",
+    "frame2": "--frame2",
+    "noise_estimate": "--noise-estimate",
+    "threshold_pct": "--threshold",
+    "baseline": "--baseline",
+    "labels": "--labels",
+    "rois": "--rois",
 }
 
 

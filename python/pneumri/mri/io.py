@@ -14,7 +14,7 @@ A path may be
   sorted by Instance Number and their frames stacked.
 
 Every problem with the input raises :class:`pneumri.errors.InputError` naming
-the field (``IMAGE``, ``--baseline`` ...), the path and what is expected.
+the field (``IMAGE``, ``baseline`` ...), the path and what is expected.
 """
 
 from __future__ import annotations
@@ -135,7 +135,7 @@ class MRImage:
             return None
         return (self.pixel_spacing_m[0] * 1e3, self.pixel_spacing_m[1] * 1e3)
 
-    def frame(self, index: int = 0, *, field_name: str = "--frame") -> np.ndarray:
+    def frame(self, index: int = 0, *, field_name: str = "frame") -> np.ndarray:
         """Return one frame as a (rows, columns) float64 array.
 
         Parameters
@@ -185,7 +185,7 @@ def read_image(path: str | Path, *, field_name: str = "IMAGE") -> MRImage:
     path :
         A DICOM file (single- or multi-frame) or a folder (see :func:`read_series`).
     field_name :
-        The name of the input in error messages (e.g. ``"IMAGE"``, ``"--baseline"``).
+        The name of the input in error messages (e.g. ``"IMAGE"``, ``"baseline"``).
 
     Returns
     -------

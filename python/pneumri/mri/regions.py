@@ -446,17 +446,22 @@ def load_regions(path: str | Path) -> RegionSet:
         import tomli as tomllib  # type: ignore[no-redef]
 
     p = Path(path)
-    source = f"--rois {p.name}"
+    source = f"rois {p.name}"
     if not p.is_file():
-        raise InputError(f"--rois: {p} does not exist or is not a file")
+        raise InputError(f"rois: {p} does not exist or is not a file", field="rois")
     try:
         with p.open("rb") as fh:
             data = tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"--rois: {p} is not valid TOML ({exc})") from exc
+        raise InputError(f"rois: {p} is not valid TOML ({exc})", field="rois") from exc
     except UnicodeDecodeError as exc:
-        raise InputError(f"--rois: {p} is not a UTF-8 text file") from exc
-    return regions_from_mapping(data, source=source)
+        raise InputError(f"rois: {p} is not a UTF-8 text file", field="rois") from exc
+    try:
+        return regions_from_mapping(data, source=source)
+    except InputError as exc:
+        if str(exc).startswith(source):  # "rois FILE [regions.x]: ...": the field is the file
+            raise InputError(str(exc), field="rois") from None
+        raise
 
 
 def touching(a: np.ndarray, b: np.ndarray) -> int:

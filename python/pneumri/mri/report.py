@@ -125,7 +125,7 @@ def _labels(paths: Sequence[Path], given: Sequence[str] | None) -> list[str]:
     if given is not None:
         if len(given) != len(paths):
             raise InputError(
-                f"--labels: {len(given)} label(s) given for {len(paths)} image(s) "
+                f"labels: {len(given)} label(s) given for {len(paths)} image(s) "
                 f"(the baseline and each condition); give one label per image"
             )
         raw = [str(g) for g in given]
@@ -198,7 +198,7 @@ def write_report(
     with atomic_output_dir(out_dir, overwrite, what="out_dir") as tmp:
         base_result: SNRResult | None = None
         for k, (path, label) in enumerate(zip(paths, names)):
-            field_name = "--baseline" if k == 0 else "CONDITION"
+            field_name = "baseline" if k == 0 else "CONDITION"
             image = read_image(path, field_name=field_name)
             arr = image.frame(frame)
             for reg in regions.regions.values():  # every drawn region must fit

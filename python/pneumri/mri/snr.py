@@ -39,7 +39,7 @@ from typing import Any, Mapping, Union
 
 import numpy as np
 
-from pneumri.errors import InputError
+from pneumri.errors import FieldError, InputError
 from pneumri.mri.io import AcquisitionInfo, MRImage
 from pneumri.mri.regions import Region, touching
 
@@ -158,7 +158,7 @@ class SNRResult:
 def _frame(image: ImageLike, frame: int, spacing_m, field_name: str):
     """(2-D array, spacing, acquisition info, source text) of one frame."""
     if isinstance(image, MRImage):
-        frame_field = "--frame2" if field_name == "IMAGE2" else "--frame"
+        frame_field = "frame2" if field_name == "IMAGE2" else "frame"
         return (image.frame(frame, field_name=frame_field), image.pixel_spacing_m,
                 image.acquisition, f"{image.source}[frame {frame}]")
     arr = np.asarray(image, dtype=np.float64)
@@ -274,7 +274,7 @@ def snr_single(
         unknown, or the background has zero SD (or a non-positive mean).
     """
     if noise_estimate not in ("sd", "mean"):
-        raise InputError(f"--noise-estimate: {noise_estimate!r} is not allowed (allowed: sd, mean)")
+        raise FieldError("noise_estimate", noise_estimate, "sd, mean")
     arr, spacing, acq, source = _frame(image, frame, pixel_spacing_m, "IMAGE")
     s, s_mask = _values(arr, signal, spacing)
     b, b_mask = _values(arr, noise, spacing)
@@ -288,7 +288,7 @@ def snr_single(
             raise InputError(
                 f"{noise.source}: the background region {noise.describe()} has zero standard "
                 f"deviation (a zero-filled or masked background); choose another region or use "
-                f"--method difference"
+                f"the difference method (two repeated images)"
             )
         method, stat, stat_name, factor = "single-sd", bg_sd, "background SD", RAYLEIGH_SD_FACTOR
         rv_noise = _rel_var_sd(b)
@@ -297,7 +297,7 @@ def snr_single(
             raise InputError(
                 f"{noise.source}: the background region {noise.describe()} has mean {bg_mean:g} "
                 f"(allowed: > 0 for the background-mean estimate); choose another region or use "
-                f"--noise-estimate sd"
+                f"the background-SD estimate (noise estimate sd)"
             )
         method, stat, stat_name, factor = "single-mean", bg_mean, "background mean", RAYLEIGH_MEAN_FACTOR
         rv_noise = _rel_var_mean(b)
@@ -546,9 +546,9 @@ def snr_loss(
     c = condition.snr if isinstance(condition, SNRResult) else float(condition)
     thr = float(threshold_pct)
     if not (math.isfinite(thr) and 0.0 <= thr <= 100.0):
-        raise InputError(f"--threshold: {threshold_pct!r} % is not allowed (allowed: 0 to 100)")
+        raise FieldError("threshold_pct", threshold_pct, "0 to 100 [%]")
     if not (math.isfinite(b) and b > 0):
-        raise InputError(f"--baseline: baseline SNR {b!r} is not allowed (allowed: a positive SNR)")
+        raise FieldError("baseline", b, "a positive SNR", "the baseline SNR")
     if not math.isfinite(c):
         raise InputError(f"CONDITION: SNR {c!r} is not a finite number")
     loss = (b - c) / b * 100.0
