@@ -237,3 +237,20 @@ def test_mri_library_errors_name_fields(tmp_path):
         exc = _error(load_regions, path)
         assert exc.field == "rois" and str(exc).startswith("rois") and "--" not in str(exc), str(exc)
         assert exc.named(flag_of(exc.field, None)).startswith("--rois")
+
+
+def test_run_options_are_fields(tmp_path, capsys, monkeypatch):
+    """The runtime's errors about `run`'s options name the parameter in Python and the flag on the CLI."""
+    prof = tmp_path / "p.csv"
+    prof.write_text("t_s,setpoint_mm\n0,10\n")
+    exc = _error(pneumri.run, "desai2011", "smc1", pneumri.load_profile(str(prof), 0.2), backend="mock", lockstep=True, record=False)
+    assert exc.field == "lockstep" and str(exc).startswith("lockstep: got backend"), str(exc)
+    monkeypatch.chdir(tmp_path)
+    err = _cli_error(capsys, ["run", "--backend", "mock", "--lockstep", "--no-status", "--profile", str(prof), "--hold-s", "0.2"])
+    assert err.startswith("pneumri: error: --lockstep: got backend"), err
+
+
+def test_a_field_maps_only_to_a_flag_the_command_has(tmp_path, capsys):
+    """`log summary FILE` has no --log: the log's field stays as the library names it."""
+    err = _cli_error(capsys, ["log", "summary", str(tmp_path / "missing.mcap")])
+    assert err.startswith("pneumri: error: log: got "), err

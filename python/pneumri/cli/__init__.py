@@ -47,6 +47,12 @@ FIELD_FLAGS = {
     "hold_s": "--hold-s",
     "component": "--component",
     "faults": "--fault",
+    # pneumri run (pneumri.rt.run's parameters)
+    "address": "--address",
+    "live": "--live",
+    "log": "--log",
+    "lockstep": "--lockstep",
+    "duration_s": "--duration-s",
     # pneumri mri
     "frame": "--frame",
     "frame2": "--frame2",
@@ -58,14 +64,21 @@ FIELD_FLAGS = {
 }
 
 
-def flag_of(field: str | None, args: argparse.Namespace) -> str | None:
-    """The flag a library error's field came from: a parameter's own flag, or
-    `--set KEY` / `--controller-set KEY` for a key the user overrode; None
-    where the field is no flag's (a key inside a file: the message names the file)."""
+def _dest(flag: str) -> str:
+    """The argparse attribute of a flag."""
+    return {"--set": "overrides", "--controller-set": "controller_overrides"}.get(flag, flag[2:].replace("-", "_"))
+
+
+def flag_of(field: str | None, args: argparse.Namespace | None) -> str | None:
+    """The flag a library error's field came from: a parameter's own flag (if
+    the command has it: `args`, None for any), or `--set KEY` /
+    `--controller-set KEY` for a key the user overrode; None where the field is
+    no flag's (a key inside a file: the message names the file)."""
     if field is None:
         return None
     if field in FIELD_FLAGS:
-        return FIELD_FLAGS[field]
+        flag = FIELD_FLAGS[field]
+        return flag if args is None or hasattr(args, _dest(flag)) else None
     for attr, flag in (("overrides", "--set"), ("controller_overrides", "--controller-set")):
         keys = {str(o).split("=", 1)[0].strip() for o in getattr(args, attr, None) or []}
         if field in keys:
