@@ -1,6 +1,7 @@
-"""Running a controller on a rig in real time from Python: `run`, and the
-virtual rig process it starts (`start_virtual_rig`, `stop_virtual_rig`).
-The `pneumri run` command (pneumri.cli.rt) is a thin layer over `run`."""
+"""Running a controller on a rig in real time from Python: `run` (a `Trace`
+of the run's ticks), `run_report` (the loop's report only), and the virtual
+rig process they start (`start_virtual_rig`, `stop_virtual_rig`). The
+`pneumri run` command (pneumri.cli.rt) is a thin layer over `run_report`."""
 
 from __future__ import annotations
 
