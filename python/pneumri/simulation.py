@@ -8,7 +8,7 @@ from typing import Any, Iterable, Sequence
 from pneumri.controllers import ControllerConfig, load_controller
 from pneumri.errors import InputError
 from pneumri.profiles import Profile, load_profile
-from pneumri.rig import Rig, load_rig
+from pneumri.rig import Rig, load_rig, load_rig_as
 from pneumri.trace import Metrics, Trace
 
 
@@ -108,6 +108,27 @@ def simulate(rig: Rig | str = "desai2011", controller: Any = "smc1", profile: Pr
                  controller_kind=kind, rig_label=rig.label)
 
 
+def insertion_runs(rig, controller, profile, trace, compensate_hysteresis: bool, controller_rig=None) -> dict:
+    """A needle insertion's companion run with the opposite force feed-forward
+    setting, the compensated force and the insertion metrics (`pneumri simulate`
+    with tissue): {"ff", "no_ff", "other", "other_csv", "compensated", "metrics"}."""
+    from pneumri.insertion import compensated_force, insertion_metrics
+
+    ff_on = bool(controller.params.get("force_feedforward", True))
+    other_cfg = controller.with_overrides({"force_feedforward": not ff_on})
+    other = simulate(rig, other_cfg, profile, controller_rig, tissue=True, compensate_hysteresis=compensate_hysteresis)
+    ff, no_ff = (trace, other) if ff_on else (other, trace)
+    compensated = compensated_force(ff, rig, compensate_hysteresis)
+    return {
+        "ff": ff,
+        "no_ff": no_ff,
+        "other": other,
+        "other_csv": "trace_no_ff.csv" if ff_on else "trace_ff.csv",
+        "compensated": compensated,
+        "metrics": insertion_metrics(ff, no_ff, compensated),
+    }
+
+
 def _controller_rig(controller_rig: Rig | str | None, plant: Rig, kind: str | None) -> Rig | None:
     """The rig a controller is built for, checked against the plant it runs on (None: the plant itself)."""
     if controller_rig is None:
@@ -117,7 +138,7 @@ def _controller_rig(controller_rig: Rig | str | None, plant: Rig, kind: str | No
                          "or use a built-in name, a controller file or a ControllerConfig")
     if not (isinstance(controller_rig, (Rig, str)) or hasattr(controller_rig, "__fspath__")):
         raise InputError(f"controller_rig: got {controller_rig!r}; allowed: None, a Rig, a built-in rig name or a rig file")
-    design = controller_rig if isinstance(controller_rig, Rig) else load_rig(controller_rig)
+    design = controller_rig if isinstance(controller_rig, Rig) else load_rig_as(controller_rig, "controller_rig")
     if design["control.rate_hz"] != plant["control.rate_hz"]:
         raise InputError(f"controller_rig: control.rate_hz is {design['control.rate_hz']:g} Hz, the plant rig's is {plant['control.rate_hz']:g} Hz; "
                          "allowed: the same control rate (the controller runs at the plant's tick)")
