@@ -12,6 +12,7 @@ SIGNALS: list[tuple[str, str]]
 """(name, SI unit) of every recorded signal, in `Sample` order."""
 SIGNAL_TABLE: list[tuple[str, str, str, str]]
 """(name, unit, hardware channel or "", description) of every signal: the core's signal registry."""
+BUILTIN_ROBOTS: list[tuple[str, str]]
 RT_FAULT_NAMES: list[str]
 RT_TICK_FIELDS: list[tuple[str, str]]
 """(name, unit) of a log tick's fields besides `SIGNALS`."""

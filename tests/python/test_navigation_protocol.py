@@ -133,6 +133,26 @@ def test_manual_refuses_motion():
     assert statuses(s.handle(cmd(4, "MOVE_TO_TARGET")))[-1] == ("MOVE_TO_TARGET", 13)
 
 
+def test_move_after_emergency_is_not_ready_until_start_up():
+    """After EMERGENCY the robot is in its safe state: a move is refused as not ready (13),
+    not reported as a new hardware failure (18); a START_UP makes it ready again."""
+    robot = KinematicRobot(one_axis())
+    s = ProtocolSession(robot)
+    s.handle(cmd(1, "CALIBRATION"))
+    s.handle(tf("CLB_0001", [0, 0, 0]))
+    s.handle(cmd(2, "TARGETING"))
+    assert statuses(s.handle(tf("TGT_0002", [0, 0, 50.0])))[-1] == ("TARGET", 1)
+    s.handle(cmd(3, "EMERGENCY"))
+    s.handle(cmd(4, "PLANNING"))
+    assert statuses(s.handle(cmd(5, "MOVE_TO_TARGET")))[-1] == ("MOVE_TO_TARGET", 13)
+    assert not s.moving and robot.goal[0] == 0.0, "a refused move must not reach the robot"
+    s.handle(cmd(6, "START_UP"))
+    robot.safe = False  # the fake robot's START_UP: up again
+    r = s.handle(cmd(7, "MOVE_TO_TARGET"))
+    assert [st for st in statuses(r) if st[0] == "MOVE_TO_TARGET"] == [] and s.moving
+    assert np.isclose(robot.goal[0], 0.050)
+
+
 def test_malformed_messages_are_answered_and_never_move():
     robot = KinematicRobot(one_axis())
     s = ProtocolSession(robot)

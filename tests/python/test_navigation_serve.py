@@ -142,6 +142,10 @@ def test_normal_sequence_reaches_the_target_and_the_log_agrees(serve):
     for n, phase in enumerate(("MANUAL", "STOP", "EMERGENCY"), start=30):
         _command(c, n, phase)
         assert _status(c, phase)[0].code == 1
+    # the loop has ended in the safe state: a move is not ready (13) until a START_UP
+    _command(c, 40, "MOVE_TO_TARGET")
+    refused = _status(c, "MOVE_TO_TARGET")[0]
+    assert refused.code == 13 and "EMERGENCY" in refused.text, refused
     c.sock.close()
     assert s.close() == 0
     from pneumri.rt.log import load
@@ -286,6 +290,27 @@ def test_robot_file_errors_name_the_field(tmp_path):
     with pytest.raises(InputError, match="axis.N.KEY"):
         load_robot("desai2011", ["axis.1.piston.mass_kg=1"])
     assert load_robot("desai2011", ["axis.0.piston.mass_kg=0.8"]).rigs[0]["piston.mass_kg"] == 0.8
+
+
+def test_builtin_robots_are_compiled_in_with_per_axis_overrides(tmp_path, monkeypatch):
+    """The built-in robots come with the package (not from the repo's robots/ folder): they
+    load from any working directory, and axis.N.KEY changes axis N's rig only."""
+    from pneumri import _core
+    from pneumri.navigation.robot import builtin_robot_names, load_robot
+
+    monkeypatch.chdir(tmp_path)
+    assert {"desai2011", "cartesian-xyz"} <= set(builtin_robot_names())
+    # the robot files as shipped are what the package carries
+    repo_robots = Path(__file__).resolve().parents[2] / "robots"
+    assert dict(_core.BUILTIN_ROBOTS) == {p.stem: p.read_text(encoding="utf-8") for p in repo_robots.glob("*.toml")}
+    xyz = load_robot("cartesian-xyz", ["axis.2.piston.mass_kg=0.8"])
+    k = xyz.kinematics()
+    # three desai2011 axes along x, y, z from one origin: q = (10, 20, 30) mm is that point
+    assert xyz.name == "cartesian-xyz" and k.axes == 3
+    assert np.allclose(k.tip([0.010, 0.020, 0.030]), [0.010, 0.020, 0.030])
+    assert np.allclose(k.limits_m, [[0.0, 0.1524 - 0.002]] * 3)
+    assert [r["piston.mass_kg"] for r in xyz.rigs] == [xyz.rigs[0]["piston.mass_kg"]] * 2 + [0.8]
+    assert xyz.rigs[0]["piston.mass_kg"] != 0.8
 
 
 def test_serve_input_errors_exit_2(tmp_path):

@@ -274,6 +274,14 @@ fn rt_metrics<'py>(py: Python<'py>, t: Vec<f64>, x: Vec<f64>, segments: Vec<(f64
     metrics_dict(py, &m)
 }
 
+/// The built-in robot files (robots/*.toml), compiled in as the built-in rigs are
+/// (`pneumri_core::rig::builtin_rig_toml`): (name, TOML text). A built-in robot names only
+/// built-in rigs, so it needs no file at run time.
+const BUILTIN_ROBOTS: &[(&str, &str)] = &[
+    ("cartesian-xyz", include_str!("../../../robots/cartesian-xyz.toml")),
+    ("desai2011", include_str!("../../../robots/desai2011.toml")),
+];
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyVirtualRig>()?;
     m.add_class::<PyLiveRun>()?;
@@ -283,6 +291,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(virtual_rig_request, m)?)?;
     m.add_function(wrap_pyfunction!(rt_metrics, m)?)?;
     m.add("RT_TICK_FIELDS", pneumri_rt::log::TICK_FIELDS.to_vec())?;
+    m.add("BUILTIN_ROBOTS", BUILTIN_ROBOTS.to_vec())?;
     m.add("RT_FAULT_NAMES", fault::NAMES.iter().map(|(n, _)| *n).collect::<Vec<_>>())?;
     Ok(())
 }

@@ -30,15 +30,21 @@ from pneumri.errors import InputError
 from pneumri.navigation.kinematics import CartesianRobot
 from pneumri.navigation.server import RobotState
 
-#: the shipped robot files
-ROBOTS_DIR = Path(__file__).resolve().parents[3] / "robots"
 #: how long START_UP waits for the loop's first tick [s] (a self-started virtual
 #: rig answers within ~0.1 s; the protocol allows a status within 5 s)
 START_TIMEOUT_S = 4.0
 
 
+def _builtin_robots() -> dict[str, str]:
+    """The built-in robot files (robots/*.toml), compiled into the core as the built-in rigs
+    are, so that an installed package has them: name -> TOML text."""
+    from pneumri import _core
+
+    return dict(_core.BUILTIN_ROBOTS)
+
+
 def builtin_robot_names() -> list[str]:
-    return sorted(p.stem for p in ROBOTS_DIR.glob("*.toml"))
+    return sorted(_builtin_robots())
 
 
 @dataclass(frozen=True)
@@ -73,17 +79,19 @@ def load_robot(name_or_path: str, overrides: list[str] = ()) -> RobotFile:
     ``axis.N.KEY=VALUE`` (N from 0) applied to axis N's rig."""
     from pneumri.rig import load_rig
 
-    path = ROBOTS_DIR / f"{name_or_path}.toml" if name_or_path in builtin_robot_names() else Path(name_or_path)
-    if not path.is_file():
-        raise InputError(f"--robot: got {name_or_path!r}; allowed: a built-in robot ({', '.join(builtin_robot_names())}) or a path to a robot TOML file")
+    builtin = _builtin_robots()
+    path = Path(name_or_path)
+    if name_or_path not in builtin and not path.is_file():
+        raise InputError(f"--robot: got {name_or_path!r}; allowed: a built-in robot ({', '.join(sorted(builtin))}) or a path to a robot TOML file")
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        text = builtin[name_or_path] if name_or_path in builtin else path.read_text(encoding="utf-8")
+        data = tomllib.loads(text)
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise InputError(f"--robot {name_or_path}: cannot read the robot file: {exc}") from None
     unknown = set(data) - {"name", "origin_m", "tip_offset_m", "axis"}
     if unknown:
         raise InputError(f"--robot {name_or_path}: unknown key(s) {', '.join(sorted(unknown))}; allowed: name, origin_m, tip_offset_m, [[axis]]")
-    name = data.get("name", path.stem)
+    name = data.get("name", name_or_path if name_or_path in builtin else path.stem)
     if not isinstance(name, str) or not name:
         raise InputError(f"--robot {name_or_path}: name: got {name!r}; allowed: a non-empty string")
     axes = data.get("axis")
@@ -97,7 +105,8 @@ def load_robot(name_or_path: str, overrides: list[str] = ()) -> RobotFile:
             raise InputError(f"--set: got {spec!r}; allowed: axis.N.KEY=VALUE with N an axis index 0..{len(axes) - 1} and KEY a rig key")
         per_axis.setdefault(int(parts[1]), []).append(f"{parts[2]}={value}")
     rigs, directions = [], []
-    base = path.parent
+    # a rig path is relative to the robot file (a built-in robot names built-in rigs only)
+    base = Path.cwd() if name_or_path in builtin else path.parent
     for i, a in enumerate(axes):
         where = f"--robot {name_or_path}: axis {i}: "
         bad = set(a) - {"rig", "direction"}

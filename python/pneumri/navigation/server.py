@@ -17,7 +17,8 @@ TARGETING         STATUS TARGETING: 1, or 13 without a valid calibration; TRANSF
                   as the robot will reach it), or STATUS TARGET 10 when out of reach
 MOVE_TO_TARGET    TRANSFORM CURRENT_POSITION at 10 Hz while moving, then STATUS
                   MOVE_TO_TARGET 1 on arrival and a final CURRENT_POSITION; 13 when there is no
-                  accepted target or the robot is in MANUAL
+                  accepted target, the robot is in MANUAL, or it is not up (after EMERGENCY
+                  or a fault, until a START_UP)
 MANUAL            STATUS MANUAL 1; holds position and refuses motion until another phase
 STOP              stops and holds where it is; STATUS STOP 1 (also mid-move)
 EMERGENCY         the supervisor's safe state at once; STATUS EMERGENCY 1 (also mid-move)
@@ -100,6 +101,8 @@ class ProtocolSession:
         self.moving = False
         self._last_position_s = -np.inf
         self._fault_reported = False
+        #: after EMERGENCY the robot is in its safe state until a START_UP brings it up again
+        self.safe_state = False
 
     # -- replies -----------------------------------------------------------------------------
     @staticmethod
@@ -160,6 +163,7 @@ class ProtocolSession:
         if phase == "EMERGENCY":
             self.robot.emergency()
             self.moving = False
+            self.safe_state = True
             self.phase = phase
             yield self._status("EMERGENCY", igtl.STATUS_OK, "EMERGENCY")
             return
@@ -170,8 +174,16 @@ class ProtocolSession:
             yield self._status("STOP", igtl.STATUS_OK, "STOP")
             return
         if phase == "MOVE_TO_TARGET":
-            if self.target_q is None or self.phase == "MANUAL":
-                why = "the robot is in MANUAL" if self.phase == "MANUAL" else "no target has been accepted"
+            # not ready (13): nothing to move to, MANUAL, or the hardware is not up (the safe
+            # state after EMERGENCY, a latched fault, no START_UP yet) -- not a new hardware
+            # failure (18), which is reported when a fault happens during a move
+            fault = self.robot.state().fault
+            why = ("the robot is in MANUAL" if self.phase == "MANUAL"
+                   else "no target has been accepted" if self.target_q is None
+                   else "the robot is in its safe state after EMERGENCY; send START_UP" if self.safe_state
+                   else f"the robot is not ready ({fault}); send START_UP" if fault is not None
+                   else "")
+            if why:
                 yield self._status("MOVE_TO_TARGET", igtl.STATUS_NOT_READY, "MOVE_TO_TARGET", why)
                 return
             self.phase = phase
@@ -187,6 +199,8 @@ class ProtocolSession:
         self.phase = phase
         if phase == "START_UP":
             up = self.robot.start_up()
+            if up:
+                self.safe_state = False
             yield self._status("START_UP", igtl.STATUS_OK if up else igtl.STATUS_NOT_READY, "START_UP",
                                "" if up else "the hardware is not ready")
         elif phase == "MANUAL":
