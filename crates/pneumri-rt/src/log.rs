@@ -73,7 +73,12 @@ pub enum LogItem {
     /// the loop's start: the wall clock [ns since the Unix epoch] at its monotonic t0
     Start { t0_unix_ns: u64 },
     Tick(TickRecord),
+    /// robots of several axes: the tick of an axis before the last; the next
+    /// `Tick` (the last axis) completes the tick's one message (`axis{i}/` fields)
+    AxisTick(TickRecord),
     Fault(FaultRecord),
+    /// robots of several axes: the latched fault and the axis it came from
+    AxisFault(u32, FaultRecord),
     End(EndRecord),
 }
 
@@ -222,6 +227,42 @@ fn tick_json(r: &TickRecord, out: &mut String) {
     );
 }
 
+/// The tick message of a robot of several axes: the loop's fields once (tick,
+/// period, work, latency, overruns), then each axis's fields with the prefix
+/// `axis{i}/` (`axis0/position`, `axis1/supervisor`, ...).
+fn robot_tick_json(axes: &[TickRecord], out: &mut String) {
+    out.clear();
+    let r0 = &axes[0];
+    let _ = write!(out, "{{\"tick\":{},", r0.tick);
+    for (k, v) in [("period", r0.period_s), ("work", axes[axes.len() - 1].work_s), ("latency", r0.latency_s)] {
+        let _ = write!(out, "\"{k}\":");
+        num(out, v);
+        out.push(',');
+    }
+    let _ = write!(out, "\"overruns\":{}", r0.overruns);
+    for (i, r) in axes.iter().enumerate() {
+        let signals = SIGNALS.iter().map(|(name, _)| *name).zip(r.sample.values());
+        for (k, v) in std::iter::once(("force_volts", r.force_volts)).chain(signals) {
+            let _ = write!(out, ",\"axis{i}/{k}\":");
+            num(out, v);
+        }
+        let _ = write!(
+            out,
+            ",\"axis{i}/encoder_counts\":{},\"axis{i}/read_status\":{},\"axis{i}/supervisor\":\"{}\"",
+            r.encoder_counts, r.read_status, supervisor_name(r.supervisor)
+        );
+    }
+    out.push('}');
+}
+
+fn supervisor_name(code: u8) -> &'static str {
+    match code {
+        0 => "ok",
+        1 => "safe_hold",
+        _ => "vented",
+    }
+}
+
 fn fault_json(f: &FaultRecord) -> String {
     let mut o = String::new();
     let _ = write!(o, "{{\"t\":");
@@ -286,13 +327,15 @@ pub struct Messages {
     /// the latest time handed out [ns]: times never go back
     last_ns: u64,
     buf: String,
+    /// the ticks of the axes before the last of the current tick (robots of several axes)
+    pending: Vec<TickRecord>,
 }
 
 impl Messages {
     /// `run_info`: a JSON object with the runner's `RUN_FIELDS`.
     pub fn new(run_info: &str) -> Messages {
         let opened = unix_now_ns();
-        Messages { run_info: run_info.to_string(), t0_unix_ns: None, opened_unix_ns: opened, run_sent: false, last_ns: opened, buf: String::with_capacity(1024) }
+        Messages { run_info: run_info.to_string(), t0_unix_ns: None, opened_unix_ns: opened, run_sent: false, last_ns: opened, buf: String::with_capacity(1024), pending: Vec::new() }
     }
 
     fn stamp(&mut self, t_s: f64) -> u64 {
@@ -326,9 +369,19 @@ impl Messages {
         }
         match item {
             LogItem::Start { .. } => Ok(()),
+            LogItem::AxisTick(r) => {
+                self.pending.push(*r);
+                Ok(())
+            }
             LogItem::Tick(r) => {
                 let mut buf = std::mem::take(&mut self.buf);
-                tick_json(r, &mut buf);
+                if self.pending.is_empty() {
+                    tick_json(r, &mut buf);
+                } else {
+                    self.pending.push(*r);
+                    robot_tick_json(&self.pending, &mut buf);
+                    self.pending.clear();
+                }
                 let t = self.stamp(r.sample.t_s);
                 let res = out(Topic::Tick, t, buf.as_bytes());
                 self.buf = buf;
@@ -337,6 +390,11 @@ impl Messages {
             LogItem::Fault(f) => {
                 let t = self.stamp(f.t_s);
                 out(Topic::Fault, t, fault_json(f).as_bytes())
+            }
+            LogItem::AxisFault(axis, f) => {
+                let t = self.stamp(f.t_s);
+                let j = fault_json(f);
+                out(Topic::Fault, t, format!("{{\"axis\":{axis},{}", &j[1..]).as_bytes())
             }
             LogItem::End(e) => {
                 let j = format!(
@@ -480,8 +538,8 @@ pub fn spawn_logger(
                                 line.show(r);
                             }
                         }
-                        LogItem::Fault(_) => stats.faults_written += 1,
-                        LogItem::Start { .. } | LogItem::End(_) => {}
+                        LogItem::Fault(_) | LogItem::AxisFault(..) => stats.faults_written += 1,
+                        LogItem::Start { .. } | LogItem::End(_) | LogItem::AxisTick(_) => {}
                     }
                     if let Err(e) = sinks.item(&item, error.is_none()) {
                         error = Some(e);

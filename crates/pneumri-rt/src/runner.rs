@@ -75,6 +75,29 @@ pub struct RunOptions {
     /// (`pneumri serve`): the loop runs until a stop or a fault, and publishes
     /// its measurement there (`setpoint`)
     pub live_setpoint: Option<Arc<LiveSetpoint>>,
+    /// a robot of several axes: the axes after the first (`rig`, `controller`,
+    /// `address`, `hardware`, `live_setpoint` are axis 0). Every axis runs in the
+    /// same tick with its own controller and backend; a fault of any axis puts
+    /// every axis in the safe state together. Empty: a rig (one axis).
+    pub extra_axes: Vec<AxisOptions>,
+}
+
+/// An axis of a robot after the first (`RunOptions::extra_axes`). It follows
+/// the run's profile unless it has a live setpoint; the backend is the run's.
+pub struct AxisOptions {
+    pub rig: Rig,
+    pub controller: ControllerConfig,
+    /// override of this axis rig's `[hardware.virtual] address`
+    pub address: Option<String>,
+    /// a backend instance to use instead of building one from the rig (tests)
+    pub hardware: Option<Box<dyn Hardware>>,
+    pub live_setpoint: Option<Arc<LiveSetpoint>>,
+}
+
+impl AxisOptions {
+    pub fn new(rig: Rig, controller: ControllerConfig) -> Self {
+        AxisOptions { rig, controller, address: None, hardware: None, live_setpoint: None }
+    }
 }
 
 impl RunOptions {
@@ -95,6 +118,7 @@ impl RunOptions {
             lockstep: false,
             clock: None,
             live_setpoint: None,
+            extra_axes: Vec::new(),
         }
     }
 }
@@ -118,8 +142,14 @@ pub struct RunReport {
     pub duration_s: f64,
     /// loop time of each tick up to a fault [s]
     pub t_s: Vec<f64>,
-    /// measured (encoder) position of each tick up to a fault [m]
+    /// measured (encoder) position of each tick up to a fault [m] (axis 0)
     pub position_m: Vec<f64>,
+    /// the axis the fault came from (0 for a rig)
+    pub fault_axis: Option<usize>,
+    /// robots of several axes: each axis's measured positions, as `position_m` (empty for a rig)
+    pub axis_positions_m: Vec<Vec<f64>>,
+    /// each axis's supervisor state at the last tick
+    pub axis_supervisor: Vec<SupervisorState>,
 }
 
 fn build_backend(s: &RtSettings, backend: Backend, address: &str, rig: &Rig, lockstep: bool) -> Result<Box<dyn Hardware>, RtError> {
@@ -137,6 +167,16 @@ fn build_backend(s: &RtSettings, backend: Backend, address: &str, rig: &Rig, loc
 fn profile_json(p: &Profile) -> String {
     let steps: Vec<String> = p.steps.iter().map(|(t, x)| format!("[{t:e},{x:e}]")).collect();
     format!("{{\"name\":{},\"initial_m\":{:e},\"steps\":[{}],\"end_s\":{:e}}}", log::json_str(&p.name), p.initial_m, steps.join(","), p.end_s)
+}
+
+/// One axis as the run sets it up: its rig, settings, controller, backend and
+/// live setpoint (a rig is a robot of this one axis).
+struct AxisSetup {
+    rig: Rig,
+    settings: RtSettings,
+    controller: ControllerConfig,
+    hw: Managed,
+    live: Option<Arc<LiveSetpoint>>,
 }
 
 /// Runs the loop to the end of the profile, a fault or a stop.
@@ -162,23 +202,47 @@ pub fn run(mut opts: RunOptions) -> Result<RunReport, RtError> {
         profile.steps.retain(|(t, _)| *t < profile.end_s);
     }
     profile.check_within(rig.cylinder.stroke_m)?;
-    let s = &settings.safety;
-    for (t, x) in std::iter::once((0.0, profile.initial_m)).chain(profile.steps.iter().copied()) {
-        if x < s.soft_min_m || x > s.soft_max_m {
-            return Err(RtError::Input(format!(
-                "profile: setpoint {:.3} mm at t = {t} s; allowed: within the soft limits [{:.3}, {:.3}] mm (hardware.safety)",
-                x * 1e3, s.soft_min_m * 1e3, s.soft_max_m * 1e3
-            )));
-        }
-    }
+    check_profile_in_limits(&profile, &settings, "")?;
     let hw = match opts.hardware.take() {
         Some(h) => h,
         None => build_backend(&settings, backend, &address, &rig, opts.lockstep)?,
     };
-    let mut hw = Managed::new(hw);
-    let backend_name = hw.name();
+    let mut axes = vec![AxisSetup { rig: rig.clone(), settings: settings.clone(), controller: opts.controller.clone(), hw: Managed::new(hw), live: opts.live_setpoint.clone() }];
+    let mut axes_info = Vec::new();
+    for (i, a) in std::mem::take(&mut opts.extra_axes).into_iter().enumerate() {
+        let i = i + 1;
+        let where_ = format!("axis {i}: ");
+        let s = RtSettings::from_rig(&a.rig).map_err(|e| prefixed(&where_, e))?;
+        if s.period_s != settings.period_s {
+            return Err(RtError::Input(format!(
+                "{where_}control.rate_hz: got {} Hz; allowed: the rate of axis 0 ({} Hz): one loop ticks every axis",
+                a.rig.control.rate_hz, rig.control.rate_hz
+            )));
+        }
+        if a.live_setpoint.is_none() {
+            profile.check_within(a.rig.cylinder.stroke_m).map_err(|e| prefixed(&where_, e.into()))?;
+            check_profile_in_limits(&profile, &s, &where_)?;
+        }
+        let addr = a.address.clone().unwrap_or_else(|| s.virtual_.address.clone());
+        let hw = match a.hardware {
+            Some(h) => h,
+            None => build_backend(&s, backend, &addr, &a.rig, opts.lockstep).map_err(|e| prefixed(&where_, e))?,
+        };
+        let hw = Managed::new(hw);
+        axes_info.push(format!(
+            "{{\"rig\":{},\"rig_toml\":{},\"controller_toml\":{},\"address\":{}}}",
+            log::json_str(&a.rig.name),
+            log::json_str(&a.rig.to_toml_string()),
+            log::json_str(&a.controller.to_toml_string()),
+            log::json_str(if hw.name() == "virtual" { &addr } else { "" }),
+        ));
+        axes.push(AxisSetup { rig: a.rig, settings: s, controller: a.controller, hw, live: a.live_setpoint });
+    }
+    let backend_name = axes[0].hw.name();
+    // a robot of several axes: the run record lists the axes after the first (axis 0 is the rig above)
+    let robot_info = if axes_info.is_empty() { String::new() } else { format!(",\"axes\":[{}]", axes_info.join(",")) };
     let run_info = format!(
-        "{{\"rig\":{},\"controller\":{},\"controller_toml\":{},\"profile\":{},\"rate_hz\":{:e},\"backend\":{},\"address\":{},\"rig_toml\":{}}}",
+        "{{\"rig\":{},\"controller\":{},\"controller_toml\":{},\"profile\":{},\"rate_hz\":{:e},\"backend\":{},\"address\":{},\"rig_toml\":{}{robot_info}}}",
         log::json_str(&rig.name),
         log::json_str(&opts.controller_name),
         log::json_str(&opts.controller.to_toml_string()),
@@ -200,16 +264,16 @@ pub fn run(mut opts: RunOptions) -> Result<RunReport, RtError> {
         }
         None => None,
     };
-    hw.configure().map_err(crate::rig_owner::classify)?;
+    for (i, a) in axes.iter_mut().enumerate() {
+        a.hw.configure().map_err(crate::rig_owner::classify).map_err(|e| if i == 0 { e } else { prefixed(&format!("axis {i}: "), e) })?;
+    }
 
-    let (tx, rx) = rtrb::RingBuffer::<LogItem>::new(settings.log_queue_ticks);
+    // one record per axis per tick
+    let (tx, rx) = rtrb::RingBuffer::<LogItem>::new(settings.log_queue_ticks * axes.len());
     let logger = log::spawn_logger(log::Sinks { log, live, messages: log::Messages::new(&run_info) }, rx, opts.status);
     let stop = opts.stop.clone();
-    let controller = opts.controller;
     let settings_c = settings.clone();
-    let rig_c = rig.clone();
     let profile_c = profile.clone();
-    let live_c = opts.live_setpoint.clone();
     let mut loop_clock: Box<dyn LoopClock> = match opts.clock.take() {
         Some(c) => c,
         None if opts.lockstep => Box::new(SimulatedClock::new(settings.period_s)),
@@ -225,18 +289,37 @@ pub fn run(mut opts: RunOptions) -> Result<RunReport, RtError> {
             }
             clock::request_fifo(settings_c.rt_priority, &mut setup);
             // activate after the (slow) real-time setup, so the plant and the loop start together
-            let out = match hw.activate() {
-                Ok(()) => Ok(run_loop(&rig_c, &settings_c, &controller, &profile_c, &mut hw, tx, &stop, loop_clock.as_mut(), live_c.as_deref())),
-                Err(e) => Err(crate::rig_owner::classify(e)),
+            let mut activated = Ok(());
+            for (i, a) in axes.iter_mut().enumerate() {
+                if let Err(e) = a.hw.activate() {
+                    let e = crate::rig_owner::classify(e);
+                    activated = Err(if i == 0 { e } else { prefixed(&format!("axis {i}: "), e) });
+                    break;
+                }
+            }
+            let out = match activated {
+                Ok(()) => Ok(run_loop(&settings_c, &profile_c, &mut axes, tx, &stop, loop_clock.as_mut())),
+                Err(e) => {
+                    // the axes already active go to the safe state (no loop will run)
+                    for a in axes.iter_mut() {
+                        let [h1, h2] = a.rig.balanced_pressures_pa();
+                        let p = CommandPath::from_rig(&a.rig);
+                        let act = step::actuate_pressures(&p, h1, h2);
+                        a.hw.error(&Commands { valve_pa: act.valve_pa, valve_volts: act.valve_volts });
+                    }
+                    Err(e)
+                }
             };
-            if let Some(l) = &live_c {
-                l.end();
+            for a in &axes {
+                if let Some(l) = &a.live {
+                    l.end();
+                }
             }
             clock::unlock_memory(&setup);
-            (out, setup, hw)
+            (out, setup, axes)
         })
         .map_err(|e| RtError::Io(format!("cannot start the loop thread: {e}")))?;
-    let (out, setup, _hw) = loop_thread.join().map_err(|_| RtError::Io("the loop thread panicked".into()))?;
+    let (out, setup, _axes) = loop_thread.join().map_err(|_| RtError::Io("the loop thread panicked".into()))?;
     let stats = logger.join().map_err(|_| RtError::Io("the logger thread panicked".into()))?;
     let out = out?;
     stats?;
@@ -251,8 +334,9 @@ pub fn run(mut opts: RunOptions) -> Result<RunReport, RtError> {
         overruns: out.end.overruns,
         skipped_ticks: out.end.skipped_ticks,
         dropped_records: out.end.dropped_records,
-        fault_message: out.fault.map(|f| f.message()),
-        fault: out.fault,
+        fault_message: out.fault.map(|(axis, f)| if out.axes > 1 { format!("axis {axis}: {}", f.message()) } else { f.message() }),
+        fault: out.fault.map(|(_, f)| f),
+        fault_axis: out.fault.map(|(axis, _)| axis),
         setup,
         metrics,
         jitter_s: [q(0.5), q(0.99), q(1.0)],
@@ -260,76 +344,179 @@ pub fn run(mut opts: RunOptions) -> Result<RunReport, RtError> {
         duration_s: out.duration_s,
         t_s: out.t,
         position_m: out.x,
+        axis_positions_m: out.axis_x,
+        axis_supervisor: out.axis_supervisor,
     })
+}
+
+fn prefixed(where_: &str, e: RtError) -> RtError {
+    match e {
+        RtError::Input(m) => RtError::Input(format!("{where_}{m}")),
+        RtError::Hardware(m) => RtError::Hardware(format!("{where_}{m}")),
+        RtError::Io(m) => RtError::Io(format!("{where_}{m}")),
+    }
+}
+
+fn check_profile_in_limits(profile: &Profile, settings: &RtSettings, where_: &str) -> Result<(), RtError> {
+    let s = &settings.safety;
+    for (t, x) in std::iter::once((0.0, profile.initial_m)).chain(profile.steps.iter().copied()) {
+        if x < s.soft_min_m || x > s.soft_max_m {
+            return Err(RtError::Input(format!(
+                "{where_}profile: setpoint {:.3} mm at t = {t} s; allowed: within the soft limits [{:.3}, {:.3}] mm (hardware.safety)",
+                x * 1e3, s.soft_min_m * 1e3, s.soft_max_m * 1e3
+            )));
+        }
+    }
+    Ok(())
 }
 
 struct LoopOut {
     end: EndRecord,
-    fault: Option<FaultRecord>,
+    /// the robot's fault and the axis it came from
+    fault: Option<(usize, FaultRecord)>,
+    axes: usize,
     t: Vec<f64>,
     x: Vec<f64>,
+    /// robots of several axes: each axis's measured positions, per tick up to a fault
+    axis_x: Vec<Vec<f64>>,
+    /// each axis's supervisor state at the last tick
+    axis_supervisor: Vec<SupervisorState>,
     periods: Vec<f64>,
     duration_s: f64,
 }
 
+/// One axis in the loop: what it needs, allocated before the loop starts, and
+/// this tick's values.
+struct AxisLoop<'a> {
+    hw: &'a mut Managed,
+    live: Option<&'a LiveSetpoint>,
+    settings: &'a RtSettings,
+    controller: Box<dyn pneumri_core::controller::Controller>,
+    path: CommandPath,
+    nominal: f64,
+    count_m: f64,
+    force_range: (f64, f64),
+    sup: Supervisor,
+    readings: Readings,
+    hold_cmd: Commands,
+    vent_cmd: Commands,
+    settle: SettleWatch,
+    fault_published: bool,
+    vented: bool,
+    x_all: Vec<f64>,
+    // this tick
+    status: Status,
+    position: f64,
+    setpoint: f64,
+    force_n: f64,
+    u: f64,
+    velocity: f64,
+    cmd: Commands,
+    state: SupervisorState,
+}
+
+/// The robot's latched fault: every axis to the safe state first (the error
+/// transition of each backend), then each axis's supervisor latched on the same
+/// fault so that they hold and vent together, then the record.
+fn trip_all(axes: &mut [AxisLoop<'_>], from: usize, f: FaultRecord, tx: &mut rtrb::Producer<LogItem>, end: &mut EndRecord) {
+    for a in axes.iter_mut() {
+        a.hw.error(&a.hold_cmd);
+    }
+    for (i, a) in axes.iter_mut().enumerate() {
+        if i != from {
+            a.sup.trip(f.cause, f.t_s, f.tick, f.value, f.limit, f.detail);
+        }
+    }
+    let item = if axes.len() == 1 { LogItem::Fault(f) } else { LogItem::AxisFault(from as u32, f) };
+    if tx.push(item).is_err() {
+        end.dropped_records += 1;
+    }
+}
+
 fn run_loop(
-    rig: &Rig,
     settings: &RtSettings,
-    cfg: &ControllerConfig,
     profile: &Profile,
-    hw: &mut Managed,
+    setups: &mut [AxisSetup],
     mut tx: rtrb::Producer<LogItem>,
     stop: &AtomicBool,
     clock: &mut dyn LoopClock,
-    live: Option<&LiveSetpoint>,
 ) -> LoopOut {
     let period_s = settings.period_s;
     let period_ns = (period_s * 1e9).round() as i64;
-    // live setpoints: no end known; the report's samples are not kept
-    let expected = if live.is_some() { 0 } else { (profile.end_s / period_s + 1e-9).floor() as u64 + 1 };
+    let n_axes = setups.len();
+    // live setpoints (on every axis): no end known; the report's samples are not kept
+    let all_live = setups.iter().all(|a| a.live.is_some());
+    let expected = if all_live { 0 } else { (profile.end_s / period_s + 1e-9).floor() as u64 + 1 };
     let cap = expected as usize + 16;
-    let mut settle = SettleWatch::new(rig.encoder.count_m);
-    let mut fault_published = false;
     // everything the loop needs, allocated before it starts
     let mut t_all: Vec<f64> = Vec::with_capacity(cap);
-    let mut x_all: Vec<f64> = Vec::with_capacity(cap);
     let mut periods: Vec<f64> = Vec::with_capacity(cap);
-    let mut controller = cfg.build(rig);
-    controller.reset();
-    let path = CommandPath::from_rig(rig);
-    let nominal = rig.nominal_gauge_pa();
-    let count_m = rig.encoder.count_m;
-    let force = settings.force.clone();
-    let force_range = (rig.daq.ai_min_v, rig.daq.ai_max_v);
-    let mut sup = Supervisor::new(settings.safety.clone(), count_m);
-    if hw.actuates() {
-        sup = sup.watching(rig, period_s);
-    }
-    let mut readings = Readings::default();
-    let realise = |p1: f64, p2: f64| {
-        let a = step::actuate_pressures(&path, p1, p2);
-        Commands { valve_pa: a.valve_pa, valve_volts: a.valve_volts }
-    };
-    // The safe state holds the operating point with zero net force: the
-    // chamber pressures that balance the rod bias (both at Pn would push the
-    // slider outwards with Pn·Ar = 5.5 N, more than its breakaway friction).
-    let [hold1, hold2] = rig.balanced_pressures_pa();
-    let hold_cmd = realise(hold1, hold2);
-    let vent_cmd = realise(0.0, 0.0);
+    let mut axes: Vec<AxisLoop<'_>> = setups
+        .iter_mut()
+        .map(|a| {
+            let rig = &a.rig;
+            let mut controller = a.controller.build(rig);
+            controller.reset();
+            let path = CommandPath::from_rig(rig);
+            let count_m = rig.encoder.count_m;
+            let mut sup = Supervisor::new(a.settings.safety.clone(), count_m);
+            if a.hw.actuates() {
+                sup = sup.watching(rig, period_s);
+            }
+            let realise = |p1: f64, p2: f64| {
+                let r = step::actuate_pressures(&path, p1, p2);
+                Commands { valve_pa: r.valve_pa, valve_volts: r.valve_volts }
+            };
+            // The safe state holds the operating point with zero net force: the
+            // chamber pressures that balance the rod bias (both at Pn would push the
+            // slider outwards with Pn·Ar = 5.5 N, more than its breakaway friction).
+            let [hold1, hold2] = rig.balanced_pressures_pa();
+            let hold_cmd = realise(hold1, hold2);
+            let vent_cmd = realise(0.0, 0.0);
+            AxisLoop {
+                nominal: rig.nominal_gauge_pa(),
+                force_range: (rig.daq.ai_min_v, rig.daq.ai_max_v),
+                settle: SettleWatch::new(count_m),
+                x_all: Vec::with_capacity(if n_axes > 1 { cap } else { 0 }),
+                hw: &mut a.hw,
+                live: a.live.as_deref(),
+                settings: &a.settings,
+                controller,
+                path,
+                count_m,
+                sup,
+                readings: Readings::default(),
+                hold_cmd,
+                vent_cmd,
+                fault_published: false,
+                vented: false,
+                status: Status::Ok,
+                position: f64::NAN,
+                setpoint: f64::NAN,
+                force_n: f64::NAN,
+                u: f64::NAN,
+                velocity: f64::NAN,
+                cmd: Commands::default(),
+                state: SupervisorState::Ok,
+            }
+        })
+        .collect();
+    let mut x_all: Vec<f64> = Vec::with_capacity(cap);
 
     let mut end = EndRecord { expected_ticks: expected, ..EndRecord::default() };
     let mut consecutive = 0u32;
-    let mut fault: Option<FaultRecord> = None;
+    let mut fault: Option<(usize, FaultRecord)> = None;
     let t0 = clock.now_ns();
     let mut deadline = t0;
     let mut prev_wake = t0 - period_ns;
-    let _ = sup.start(0.0);
+    for a in axes.iter_mut() {
+        let _ = a.sup.start(0.0);
+    }
     // the wall clock at t0 (a few µs later): the time base of the log
     if tx.push(LogItem::Start { t0_unix_ns: log::unix_now_ns() }).is_err() {
         end.dropped_records += 1;
     }
     let mut tick: u64 = 0;
-    let mut vented = false;
     loop {
         clock.sleep_until_ns(deadline);
         let wake = clock.now_ns();
@@ -340,134 +527,151 @@ fn run_loop(
             periods.push(measured_period);
         }
 
-        let status = hw.read(t, measured_period, &mut readings);
-        let position = readings.counts as f64 * count_m;
-        let setpoint = match live {
-            Some(l) => l.take(position, settings.safety.soft_min_m, settings.safety.soft_max_m),
-            None => profile.setpoint_at(t),
-        };
-        let force_n = force.newtons(readings.force_volts);
-        let mut input = TickInput {
-            t_s: t,
-            tick,
-            status,
-            readings: &readings,
-            position_m: position,
-            setpoint_m: setpoint,
-            velocity_m_s: f64::NAN,
-            command_pa: 0.0,
-            consecutive_overruns: consecutive,
-            force_range_v: force_range,
-            period_s: measured_period,
-            external_force_n: if force.to_controller { force_n } else { f64::NAN },
-        };
-        let mut new_fault = None;
+        // read: every axis, before anything can trip them
+        for a in axes.iter_mut() {
+            a.status = a.hw.read(t, measured_period, &mut a.readings);
+            a.position = a.readings.counts as f64 * a.count_m;
+            a.setpoint = match a.live {
+                Some(l) => l.take(a.position, a.settings.safety.soft_min_m, a.settings.safety.soft_max_m),
+                None => profile.setpoint_at(t),
+            };
+            a.force_n = a.settings.force.newtons(a.readings.force_volts);
+        }
         if fault.is_none() && (stop.load(Ordering::Relaxed) || StopSignals::requested()) {
             let why = if stop.load(Ordering::Relaxed) { "stop command" } else { "SIGINT/SIGTERM" };
-            new_fault = Some(sup.trip(FaultCause::OperatorStop, t, tick, f64::NAN, f64::NAN, why));
+            let f = axes[0].sup.trip(FaultCause::OperatorStop, t, tick, f64::NAN, f64::NAN, why);
+            fault = Some((0, f));
+            trip_all(&mut axes, 0, f, &mut tx, &mut end);
         }
-        if fault.is_none() && new_fault.is_none() {
-            new_fault = sup.check_reading(&input);
-        }
-        let mut u = f64::NAN;
-        let mut velocity = f64::NAN;
-        if fault.is_none() && new_fault.is_none() {
-            let m = Measurement {
+        // supervise, update: every axis
+        for i in 0..n_axes {
+            let a = &mut axes[i];
+            let force = &a.settings.force;
+            let mut input = TickInput {
                 t_s: t,
-                setpoint_m: setpoint,
-                position_m: position,
-                external_force_n: if force.to_controller { force_n } else { f64::NAN },
+                tick,
+                status: a.status,
+                readings: &a.readings,
+                position_m: a.position,
+                setpoint_m: a.setpoint,
+                velocity_m_s: f64::NAN,
+                command_pa: 0.0,
+                consecutive_overruns: consecutive,
+                force_range_v: a.force_range,
+                period_s: measured_period,
+                external_force_n: if force.to_controller { a.force_n } else { f64::NAN },
             };
-            u = controller.update(&m);
-            velocity = controller.velocity_estimate();
-            input.command_pa = u;
-            input.velocity_m_s = velocity;
-            new_fault = sup.check_command(&input);
-        }
-        if let Some(f) = new_fault {
-            fault = Some(f);
-            // error transition: the safe state first, then the record
-            hw.error(&hold_cmd);
-            if tx.push(LogItem::Fault(f)).is_err() {
-                end.dropped_records += 1;
+            let mut new_fault = None;
+            if fault.is_none() {
+                new_fault = a.sup.check_reading(&input);
+            }
+            a.u = f64::NAN;
+            a.velocity = f64::NAN;
+            if fault.is_none() && new_fault.is_none() {
+                let m = Measurement {
+                    t_s: t,
+                    setpoint_m: a.setpoint,
+                    position_m: a.position,
+                    external_force_n: if force.to_controller { a.force_n } else { f64::NAN },
+                };
+                a.u = a.controller.update(&m);
+                a.velocity = a.controller.velocity_estimate();
+                input.command_pa = a.u;
+                input.velocity_m_s = a.velocity;
+                new_fault = a.sup.check_command(&input);
+            }
+            if let Some(f) = new_fault {
+                fault = Some((i, f));
+                // error transition: the safe state first (every axis), then the record
+                trip_all(&mut axes, i, f, &mut tx, &mut end);
             }
         }
-        let state = sup.state(t);
-        let cmd = match state {
-            SupervisorState::Ok => {
-                let a = step::actuate(&path, nominal, u);
-                Commands { valve_pa: a.valve_pa, valve_volts: a.valve_volts }
+        // write: every axis
+        for i in 0..n_axes {
+            let a = &mut axes[i];
+            a.state = a.sup.state(t);
+            a.cmd = match a.state {
+                SupervisorState::Ok => {
+                    let r = step::actuate(&a.path, a.nominal, a.u);
+                    Commands { valve_pa: r.valve_pa, valve_volts: r.valve_volts }
+                }
+                SupervisorState::SafeHold => a.hold_cmd,
+                SupervisorState::Vented => a.vent_cmd,
+            };
+            let write_status: Status = if a.state == SupervisorState::Ok { a.hw.write(t, measured_period, &a.cmd) } else { a.hw.write_safe(&a.cmd) };
+            a.sup.commanded(t, a.cmd.valve_pa);
+            if let (Status::Error(why), None) = (write_status, fault) {
+                // the commands did not reach the valves: a fault like a failed read
+                let cause = if why == "comm_lost" { FaultCause::CommLost } else { FaultCause::HardwareError };
+                let f = a.sup.trip(cause, t, tick, f64::NAN, f64::NAN, why);
+                fault = Some((i, f));
+                trip_all(&mut axes, i, f, &mut tx, &mut end);
             }
-            SupervisorState::SafeHold => hold_cmd,
-            SupervisorState::Vented => vent_cmd,
-        };
-        let write_status: Status = if state == SupervisorState::Ok { hw.write(t, measured_period, &cmd) } else { hw.write_safe(&cmd) };
-        sup.commanded(t, cmd.valve_pa);
-        if let (Status::Error(why), None) = (write_status, fault) {
-            // the commands did not reach the valves: a fault like a failed read
-            let cause = if why == "comm_lost" { FaultCause::CommLost } else { FaultCause::HardwareError };
-            let f = sup.trip(cause, t, tick, f64::NAN, f64::NAN, why);
-            fault = Some(f);
-            hw.error(&hold_cmd);
-            if tx.push(LogItem::Fault(f)).is_err() {
-                end.dropped_records += 1;
+            let a = &mut axes[i];
+            if a.state == SupervisorState::Vented {
+                a.vented = true;
             }
-        }
-        if state == SupervisorState::Vented {
-            vented = true;
         }
         let done = clock.now_ns();
-        let rec = TickRecord {
-            tick,
-            sample: Sample {
-                t_s: t,
-                setpoint_m: setpoint,
-                position_m: position,
-                position_true_m: readings.position_true_m,
-                velocity_m_s: velocity,
-                velocity_true_m_s: readings.velocity_true_m_s,
-                command_pa: u,
-                valve1_command_pa: cmd.valve_pa[0],
-                valve2_command_pa: cmd.valve_pa[1],
-                valve1_volts: cmd.valve_volts[0],
-                valve2_volts: cmd.valve_volts[1],
-                p1_pa: readings.p1_pa,
-                p2_pa: readings.p2_pa,
-                friction_n: readings.friction_n,
-                force_external_n: f64::NAN,
-                force_measured_n: force_n,
-                ..Sample::nan()
-            },
-            period_s: if tick == 0 { f64::NAN } else { measured_period },
-            work_s: clock.seconds(wake, done),
-            latency_s: clock.seconds(deadline, wake),
-            encoder_counts: readings.counts,
-            force_volts: readings.force_volts,
-            overruns: end.overruns,
-            read_status: match status {
-                Status::Ok => 0,
-                Status::NoData => 1,
-                Status::Error(_) => 2,
-            },
-            supervisor: state.code(),
-        };
-        if tx.push(LogItem::Tick(rec)).is_err() {
-            end.dropped_records += 1;
-        }
-        if let Some(l) = live {
-            let settled = settle.update(t, readings.counts, position, setpoint) && fault.is_none();
-            l.publish(t, position, settled);
-            if let (Some(f), false) = (fault, fault_published) {
-                fault_published = l.publish_fault(f);
+        for (i, a) in axes.iter_mut().enumerate() {
+            let rec = TickRecord {
+                tick,
+                sample: Sample {
+                    t_s: t,
+                    setpoint_m: a.setpoint,
+                    position_m: a.position,
+                    position_true_m: a.readings.position_true_m,
+                    velocity_m_s: a.velocity,
+                    velocity_true_m_s: a.readings.velocity_true_m_s,
+                    command_pa: a.u,
+                    valve1_command_pa: a.cmd.valve_pa[0],
+                    valve2_command_pa: a.cmd.valve_pa[1],
+                    valve1_volts: a.cmd.valve_volts[0],
+                    valve2_volts: a.cmd.valve_volts[1],
+                    p1_pa: a.readings.p1_pa,
+                    p2_pa: a.readings.p2_pa,
+                    friction_n: a.readings.friction_n,
+                    force_external_n: f64::NAN,
+                    force_measured_n: a.force_n,
+                    ..Sample::nan()
+                },
+                period_s: if tick == 0 { f64::NAN } else { measured_period },
+                work_s: clock.seconds(wake, done),
+                latency_s: clock.seconds(deadline, wake),
+                encoder_counts: a.readings.counts,
+                force_volts: a.readings.force_volts,
+                overruns: end.overruns,
+                read_status: match a.status {
+                    Status::Ok => 0,
+                    Status::NoData => 1,
+                    Status::Error(_) => 2,
+                },
+                supervisor: a.state.code(),
+            };
+            // a robot of several axes: one message per tick, completed by the last axis
+            let item = if i + 1 < n_axes { LogItem::AxisTick(rec) } else { LogItem::Tick(rec) };
+            if tx.push(item).is_err() {
+                end.dropped_records += 1;
+            }
+            if let Some(l) = a.live {
+                let settled = a.settle.update(t, a.readings.counts, a.position, a.setpoint) && fault.is_none();
+                l.publish(t, a.position, settled);
+                // the fault goes to the axis it came from
+                if let (Some((from, f)), false) = (fault, a.fault_published) {
+                    a.fault_published = from != i || l.publish_fault(f);
+                }
+            }
+            if fault.is_none() && n_axes > 1 && a.x_all.len() < a.x_all.capacity() {
+                a.x_all.push(a.position);
             }
         }
         if fault.is_none() && t_all.len() < t_all.capacity() {
             t_all.push(t);
-            x_all.push(position);
+            x_all.push(axes[0].position);
         }
         end.ticks += 1;
         tick += 1;
-        if vented || (fault.is_none() && live.is_none() && t + 0.5 * period_s >= profile.end_s) {
+        if axes.iter().all(|a| a.vented) || (fault.is_none() && !all_live && t + 0.5 * period_s >= profile.end_s) {
             break;
         }
         deadline += period_ns;
@@ -485,16 +689,20 @@ fn run_loop(
         }
     }
     let duration_s = { let end_ns = clock.now_ns(); clock.seconds(t0, end_ns) };
-    if fault.is_none() {
-        let _ = hw.shutdown(&vent_cmd);
-    } else {
-        let _ = hw.write_safe(&vent_cmd);
+    for a in axes.iter_mut() {
+        if fault.is_none() {
+            let _ = a.hw.shutdown(&a.vent_cmd);
+        } else {
+            let _ = a.hw.write_safe(&a.vent_cmd);
+        }
     }
     end.fault = fault.is_some();
-    if live.is_some() {
+    if all_live {
         // no profile end: the run was to last until it was stopped
         end.expected_ticks = end.ticks;
     }
     let _ = tx.push(LogItem::End(end));
-    LoopOut { end, fault, t: t_all, x: x_all, periods, duration_s }
+    let axis_supervisor = axes.iter().map(|a| a.state).collect();
+    let axis_x = if n_axes > 1 { axes.into_iter().map(|a| a.x_all).collect() } else { Vec::new() };
+    LoopOut { end, fault, axes: n_axes, t: t_all, x: x_all, axis_x, axis_supervisor, periods, duration_s }
 }
