@@ -30,9 +30,9 @@ CONTROLLER = ["--controller", "pid", "--controller-set", "integral_limit_pa=1200
 
 
 class Serve:
-    def __init__(self, tmp_path: Path, *extra: str):
+    def __init__(self, tmp_path: Path, *extra: str, robot: str = "desai2011"):
         self.log = tmp_path / "serve.mcap"
-        cmd = [sys.executable, "-m", "pneumri", "serve", "--robot", "desai2011", "--backend", "virtual",
+        cmd = [sys.executable, "-m", "pneumri", "serve", "--robot", robot, "--backend", "virtual",
                *CONTROLLER, "--igtl-port", "0", "--log", str(self.log), *extra]
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         line = self.proc.stdout.readline()
@@ -40,11 +40,14 @@ class Serve:
         host, port = line.strip().rsplit(" ", 1)[-1].rsplit(":", 1)
         self.address = (host, int(port))
 
+    def rig_pids(self) -> list[int]:
+        # the rigs are started by the server's threads: children are listed per thread
+        return [int(k) for task in Path(f"/proc/{self.proc.pid}/task").iterdir() for k in (task / "children").read_text().split()]
+
     def rig_pid(self) -> int:
-        # the rig is started by the server's thread: children are listed per thread
-        kids = [k for task in Path(f"/proc/{self.proc.pid}/task").iterdir() for k in (task / "children").read_text().split()]
+        kids = self.rig_pids()
         assert len(kids) == 1, kids
-        return int(kids[0])
+        return kids[0]
 
     def close(self) -> int:
         if self.proc.poll() is None:
@@ -60,8 +63,8 @@ class Serve:
 def serve(tmp_path):
     servers = []
 
-    def start(*extra):
-        s = Serve(tmp_path, *extra)
+    def start(*extra, robot="desai2011"):
+        s = Serve(tmp_path, *extra, robot=robot)
         servers.append(s)
         return s
 
@@ -163,6 +166,98 @@ def test_normal_sequence_reaches_the_target_and_the_log_agrees(serve):
 
     # no profile end: the run was to last until stopped, so every tick was expected
     assert summary(s.log)["expected_ticks"] == log.end["ticks"] == len(ticks)
+
+
+#: a point of the cartesian-xyz robot inside every axis's range: 30, 45, 60 mm along x, y, z
+Q_XYZ_M = np.array([0.030, 0.045, 0.060])
+
+
+def test_cartesian_xyz_reaches_the_target_and_the_log_agrees(serve):
+    """Three axes in one loop: the target in scanner coordinates through a rotated,
+    translated calibration; inverse kinematics spreads it over the axes, every axis
+    settles, and the tip (forward kinematics of the three encoders) is the target."""
+    s = serve(robot="cartesian-xyz")
+    assert len(s.rig_pids()) == 0, "no rig before START_UP"
+    c = Client(s.address)
+    _command(c, 1, "START_UP")
+    st, dt = _status(c, "START_UP")
+    assert st.code == 1 and dt < 5
+    assert len(s.rig_pids()) == 3, "one virtual rig per axis"
+    # identity first (a target on the robot's own axes), then a rotated, translated calibration
+    rot = np.array([[0.0, -1.0, 0.0], [0.6, 0.0, -0.8], [0.8, 0.0, 0.6]])
+    assert np.allclose(rot.T @ rot, np.eye(3)) and np.isclose(np.linalg.det(rot), 1.0)
+    for n, cal in ((10, np.eye(4)), (12, _pose([-40.0, 25.0, 110.0], rot))):
+        _command(c, n, "CALIBRATION")
+        c.send_tf(f"CLB_{n:04d}", cal)
+        assert _status(c, "CALIBRATION")[0].code == 1
+        _command(c, n + 1, "TARGETING")
+        assert _status(c, "TARGETING")[0].code == 1
+        target = (cal @ np.append(Q_XYZ_M * 1e3, 1.0))[:3]
+        c.send_tf(f"TGT_{n + 1:04d}", _pose(target))
+        assert _status(c, "TARGET")[0].code == 1
+        reached = c.until(lambda m: m.device == "TARGET" and m.type == "TRANSFORM").content[:3, 3]
+        assert np.allclose(reached, target, atol=1e-3), "the target as the robot will reach it"
+    # out of reach: a point beyond axis 2's stroke (soft limit 150.4 mm)
+    c.send_tf("TGT_0014", _pose((cal @ np.array([30.0, 45.0, 200.0, 1.0]))[:3]))
+    assert _status(c, "TARGET")[0].code == 10
+    c.send_tf("TGT_0015", _pose(target))
+    assert _status(c, "TARGET")[0].code == 1
+    arrival, positions, final, gaps = _move(c)
+    assert arrival.code == 1, arrival
+    assert len(positions) >= 3 and max(gaps) < 5.0
+    tip = final.content[:3, 3]
+    assert np.linalg.norm(tip - target) < 0.1, (tip, target)
+    _command(c, 30, "EMERGENCY")
+    assert _status(c, "EMERGENCY")[0].code == 1
+    c.sock.close()
+    assert s.close() == 0
+    from pneumri.rt.log import load
+
+    log = load(s.log)
+    # one tick message carries every axis: axis0/..., axis1/..., axis2/...
+    ok = [t for t in log.ticks if all(t[f"axis{i}/supervisor"] == "ok" for i in range(3))]
+    q_logged = np.array([ok[-1][f"axis{i}/position"] for i in range(3)])
+    assert np.all(np.abs(q_logged - Q_XYZ_M) < 0.1e-3), q_logged
+    # the reported tip is the forward kinematics of the logged encoders, in the scanner
+    assert np.linalg.norm((cal @ np.append(q_logged * 1e3, 1.0))[:3] - tip) < 0.03, "the log and CURRENT_POSITION disagree"
+    # the emergency: one fault record, and every axis in the safe state from the same tick on
+    assert [f["cause"] for f in log.faults] == ["operator_stop"]
+    first_safe = [next(k for k, t in enumerate(log.ticks) if t[f"axis{i}/supervisor"] != "ok") for i in range(3)]
+    assert first_safe[0] == first_safe[1] == first_safe[2], first_safe
+    assert all(t[f"axis{i}/supervisor"] != "ok" for t in log.ticks[first_safe[0]:] for i in range(3))
+    assert len(log.run["axes"]) == 2, "the run record lists the axes after the first"
+
+
+def test_cartesian_xyz_rig_killed_mid_move_is_a_hardware_failure_on_every_axis(serve):
+    s = serve(robot="cartesian-xyz")
+    c = Client(s.address)
+    _command(c, 1, "START_UP")
+    assert _status(c, "START_UP")[0].code == 1
+    _command(c, 10, "CALIBRATION")
+    c.send_tf("CLB_0010", np.eye(4))
+    _status(c, "CALIBRATION")
+    _command(c, 11, "TARGETING")
+    _status(c, "TARGETING")
+    c.send_tf("TGT_0011", _pose([100.0, 100.0, 100.0]))
+    assert _status(c, "TARGET")[0].code == 1
+    _command(c, 20, "MOVE_TO_TARGET")
+    c.until(lambda m: m.device == "CURRENT_POSITION")
+    # the rig of one axis dies (which one: whichever the server started second)
+    os.kill(sorted(s.rig_pids())[1], signal.SIGKILL)
+    m = c.until(lambda m: m.type == "STATUS" and m.content.code == 18, timeout=5.0)
+    assert m.device == "CURRENT_STATUS" and "comm" in m.content.text and m.content.text.startswith("axis "), m.content.text
+    c.sock.close()
+    assert s.close() == 0
+    from pneumri.rt.log import load
+
+    log = load(s.log)
+    assert len(log.faults) == 1 and log.faults[0]["cause"] in ("comm_lost", "comm_timeout")
+    dead = log.faults[0]["axis"]
+    assert m.content.text.startswith(f"axis {dead}:")
+    # every axis, not only the dead one's, in the safe state from the fault's tick on
+    k = next(k for k, t in enumerate(log.ticks) if t[f"axis{dead}/supervisor"] != "ok")
+    assert all(t[f"axis{i}/supervisor"] != "ok" for t in log.ticks[k:] for i in range(3))
+    assert all(log.ticks[k - 1][f"axis{i}/supervisor"] == "ok" for i in range(3))
 
 
 def test_refusals_stop_emergency_and_malformed_messages(serve):

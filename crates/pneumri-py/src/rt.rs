@@ -95,6 +95,7 @@ fn report_dict(py: Python<'_>, report: pneumri_rt::RunReport) -> PyResult<Bound<
     d.set_item("dropped_records", report.dropped_records)?;
     d.set_item("fault", report.fault.map(|f| f.cause.as_str()))?;
     d.set_item("fault_message", report.fault_message)?;
+    d.set_item("fault_axis", report.fault_axis)?;
     d.set_item("fifo", report.setup.fifo)?;
     d.set_item("memory_locked", report.setup.memory_locked)?;
     d.set_item("warnings", report.setup.warnings)?;
@@ -111,17 +112,20 @@ fn report_dict(py: Python<'_>, report: pneumri_rt::RunReport) -> PyResult<Bound<
 /// time (`pneumri serve`): `set`, `hold`, `emergency`, `state`, `finish`.
 #[pyclass(name = "LiveRun", module = "pneumri._core")]
 pub struct PyLiveRun {
-    live: Arc<LiveSetpoint>,
+    /// one per axis (a rig: one)
+    lives: Vec<Arc<LiveSetpoint>>,
     stop: Arc<AtomicBool>,
     thread: Option<std::thread::JoinHandle<Result<pneumri_rt::RunReport, RtError>>>,
 }
 
 /// Starts the loop on `rig` with live setpoints (initially: hold where the
-/// axis is); returns at once with a `LiveRun`.
+/// axis is); returns at once with a `LiveRun`. A robot of several axes:
+/// `axes` lists the axes after the first as (rig, virtual-rig address or None),
+/// each with the same controller; one loop ticks them all.
 #[pyfunction]
-#[pyo3(signature = (rig, controller, *, backend=None, address=None, log=None, controller_name=None, live=None))]
+#[pyo3(signature = (rig, controller, *, backend=None, address=None, log=None, controller_name=None, live=None, axes=None))]
 #[allow(clippy::too_many_arguments)]
-fn rt_start(rig: &PyRig, controller: &PyControllerConfig, backend: Option<&str>, address: Option<String>, log: Option<PathBuf>, controller_name: Option<String>, live: Option<String>) -> PyResult<PyLiveRun> {
+fn rt_start(rig: &PyRig, controller: &PyControllerConfig, backend: Option<&str>, address: Option<String>, log: Option<PathBuf>, controller_name: Option<String>, live: Option<String>, axes: Option<Vec<(PyRef<'_, PyRig>, Option<String>)>>) -> PyResult<PyLiveRun> {
     let r = rig.inner.clone();
     let settings = pneumri_rt::RtSettings::from_rig(&r).map_err(rt_err)?;
     // the profile is only the log's record of the start: hold at the retracted soft limit
@@ -129,34 +133,57 @@ fn rt_start(rig: &PyRig, controller: &PyControllerConfig, backend: Option<&str>,
     let mut opts = run_options(r, controller, profile, backend, address, log, controller_name, live)?;
     let live = Arc::new(LiveSetpoint::default());
     opts.live_setpoint = Some(live.clone());
+    let mut lives = vec![live];
+    for (axis_rig, axis_address) in axes.unwrap_or_default() {
+        let l = Arc::new(LiveSetpoint::default());
+        let mut a = pneumri_rt::runner::AxisOptions::new(axis_rig.inner.clone(), controller.inner.clone());
+        a.address = axis_address;
+        a.live_setpoint = Some(l.clone());
+        opts.extra_axes.push(a);
+        lives.push(l);
+    }
     let stop = opts.stop.clone();
-    let live_t = live.clone();
+    let lives_t = lives.clone();
     let thread = std::thread::Builder::new()
         .name("pneumri-live".into())
         .spawn(move || {
             let out = pneumri_rt::run(opts);
             // a run that failed before its loop has ended as well
-            live_t.end();
+            for l in &lives_t {
+                l.end();
+            }
             out
         })
         .map_err(|e| PyRuntimeError::new_err(format!("cannot start the run thread: {e}")))?;
-    Ok(PyLiveRun { live, stop, thread: Some(thread) })
+    Ok(PyLiveRun { lives, stop, thread: Some(thread) })
 }
 
 #[pymethods]
 impl PyLiveRun {
-    /// New setpoint [m] (clamped by the loop to the soft limits).
+    /// New setpoint [m] of axis 0 (clamped by the loop to the soft limits).
     fn set(&self, x_m: f64) -> PyResult<()> {
-        if !x_m.is_finite() {
-            return Err(input_error(format!("setpoint: got {x_m}; allowed: a finite position in m")));
+        self.set_axes(vec![x_m])
+    }
+
+    /// New setpoints [m], one per axis (each clamped by the loop to its axis's soft limits).
+    fn set_axes(&self, x_m: Vec<f64>) -> PyResult<()> {
+        if x_m.len() != self.lives.len() {
+            return Err(input_error(format!("setpoints: got {} values; allowed: one per axis ({})", x_m.len(), self.lives.len())));
         }
-        self.live.set(x_m);
+        if let Some((i, x)) = x_m.iter().enumerate().find(|(_, x)| !x.is_finite()) {
+            return Err(input_error(format!("setpoint of axis {i}: got {x}; allowed: a finite position in m")));
+        }
+        for (l, x) in self.lives.iter().zip(x_m) {
+            l.set(x);
+        }
         Ok(())
     }
 
-    /// Hold where the axis is now.
+    /// Every axis holds where it is now.
     fn hold(&self) {
-        self.live.hold();
+        for l in &self.lives {
+            l.hold();
+        }
     }
 
     /// The supervisor's safe state at the loop's next tick (an operator stop).
@@ -164,19 +191,27 @@ impl PyLiveRun {
         self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
     }
 
-    /// The loop's published state: position_m, setpoint_m, t_s, settled,
-    /// running, ended, fault (cause name or None), fault_message, stop_signalled.
+    /// The loop's published state: position_m, setpoint_m (axis 0),
+    /// positions_m, setpoints_m (every axis), t_s, settled (every axis),
+    /// running, ended, fault (cause name or None), fault_message (a robot of
+    /// several axes: "axis N: ..."), fault_axis, stop_signalled.
     fn state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let p = self.live.read();
+        let all: Vec<_> = self.lives.iter().map(|l| l.read()).collect();
+        let p = all[0];
+        // the robot's fault is published on the axis it came from
+        let fault = all.iter().enumerate().find_map(|(i, a)| a.fault.map(|f| (i, f)));
         let d = PyDict::new(py);
         d.set_item("position_m", p.position_m)?;
         d.set_item("setpoint_m", p.setpoint_m)?;
+        d.set_item("positions_m", all.iter().map(|a| a.position_m).collect::<Vec<_>>())?;
+        d.set_item("setpoints_m", all.iter().map(|a| a.setpoint_m).collect::<Vec<_>>())?;
         d.set_item("t_s", p.t_s)?;
-        d.set_item("settled", p.settled)?;
-        d.set_item("running", p.running)?;
-        d.set_item("ended", p.ended)?;
-        d.set_item("fault", p.fault.map(|f| f.cause.as_str()))?;
-        d.set_item("fault_message", p.fault.map(|f| f.message()))?;
+        d.set_item("settled", all.iter().all(|a| a.settled))?;
+        d.set_item("running", all.iter().all(|a| a.running))?;
+        d.set_item("ended", all.iter().any(|a| a.ended))?;
+        d.set_item("fault", fault.map(|(_, f)| f.cause.as_str()))?;
+        d.set_item("fault_axis", fault.map(|(i, _)| i))?;
+        d.set_item("fault_message", fault.map(|(i, f)| if all.len() > 1 { format!("axis {i}: {}", f.message()) } else { f.message() }))?;
         // SIGINT/SIGTERM taken by the loop's handler while it ran (kept until a next run)
         d.set_item("stop_signalled", pneumri_rt::signals::StopSignals::requested())?;
         Ok(d)

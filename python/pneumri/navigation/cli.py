@@ -56,7 +56,7 @@ def cmd_serve(args) -> int:
         raise InputError(f"--igtl-port: got {args.igtl_port} on {args.host}: cannot listen ({exc.strerror}); allowed: a free TCP port") from None
     host, port = server.address
     # the first line is machine-read (tests, scripts): where to connect
-    print(f"pneumri serve: robot {robot.robot.name} ({robot.kinematics.axes} axis), OpenIGTLink on {host}:{port}", flush=True)
+    print(f"pneumri serve: robot {robot.robot.name} ({robot.kinematics.axes} {'axis' if robot.kinematics.axes == 1 else 'axes'}), OpenIGTLink on {host}:{port}", flush=True)
 
     def stop(*_):
         server.stop()

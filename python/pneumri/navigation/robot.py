@@ -12,14 +12,15 @@ name or a path, the rig file unchanged) plus its unit direction in the robot fra
 
 An axis's position q is its rig's piston position (q = 0 at the retracted stop); its
 allowed range is the rig's soft limits (`hardware.safety`), the range the loop's
-supervisor enforces. `RtRobot` runs one real-time loop (`_core.rt_start`) whose
-setpoint the protocol writes at run time; it supports robots of one axis.
+supervisor enforces. `RtRobot` runs one real-time loop (`_core.rt_start`) for all
+axes, whose setpoints the protocol writes at run time.
 """
 
 from __future__ import annotations
 
 import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -129,11 +130,13 @@ def load_robot(name_or_path: str, overrides: list[str] = ()) -> RobotFile:
 
 
 class RtRobot:
-    """The real-time loop of a 1-axis robot behind the protocol's `Robot` interface.
+    """The real-time loop of a robot behind the protocol's `Robot` interface: one loop
+    ticks every axis (one controller per axis, built from the same controller file),
+    and a fault of any axis puts every axis in the safe state.
 
-    start_up: brings the backend up (the virtual backend: a virtual rig process started
-    for it, as `pneumri run` does) and starts the loop, holding where the axis is;
-    move_to: the axis setpoint; hold: setpoint := measured position (in the loop);
+    start_up: brings the backend up (the virtual backend: a virtual rig process per axis
+    started for it, as `pneumri run` does) and starts the loop, holding where the axes
+    are; move_to: the axis setpoints; hold: setpoint := measured position (in the loop);
     emergency: the supervisor's safe state at the next tick (an operator stop); a
     supervisor fault shows as `RobotState.fault`. A START_UP after the loop has ended
     (an emergency, a fault) starts a new loop; its log gets a numbered name."""
@@ -142,8 +145,6 @@ class RtRobot:
                  controller_overrides: list[str] = (), log: str | None = None, live: str | None = None):
         from pneumri.controllers import load_controller
 
-        if len(robot.rigs) != 1:
-            raise InputError(f"--robot {robot.name}: {len(robot.rigs)} axes; allowed: `pneumri serve` drives robots of one axis")
         self.robot = robot
         self.kinematics = robot.kinematics()
         self.backend = backend
@@ -155,8 +156,9 @@ class RtRobot:
         self.logs: list[str] = []
         self.reports: list[dict] = []
         self._run = None
-        self._rig_proc = None
-        self._rig_address = None
+        #: the virtual rig processes and their addresses, one per axis
+        self._rigs: list[tuple] = []
+        self._starters: ThreadPoolExecutor | None = None
 
     # -- lifecycle -----------------------------------------------------------------------------
     def _log_path(self) -> str | None:
@@ -174,13 +176,29 @@ class RtRobot:
         if self._run is not None and not self._run.state()["ended"]:
             return True
         self._end_run()
-        rig = self.robot.rigs[0]
+        rigs = self.robot.rigs
         try:
             if self.backend == "virtual":
-                self._rig_proc, self._rig_address, _ = start_virtual_rig(rig)
+                # started side by side: each takes the better part of a second to come up
+                # started side by side (each takes about a second to come up), from threads
+                # that live as long as the robot: a rig dies with the thread that started it
+                # (its parent-death signal), as it dies with a killed server
+                if self._starters is None:
+                    self._starters = ThreadPoolExecutor(len(rigs), thread_name_prefix="virtual-rig")
+                errors = []
+                for f in [self._starters.submit(start_virtual_rig, r) for r in rigs]:
+                    try:
+                        proc, address, _ = f.result()
+                        self._rigs.append((proc, address))
+                    except Exception as exc:
+                        errors.append(exc)
+                if errors:
+                    raise errors[0]
+            addresses = [a for _, a in self._rigs] or [None] * len(rigs)
             log = self._log_path()
-            self._run = _core.rt_start(rig._rig, self.controller._cfg, backend=self.backend, address=self._rig_address,
-                                       log=log, controller_name=self.controller_name, live=self.live)
+            self._run = _core.rt_start(rigs[0]._rig, self.controller._cfg, backend=self.backend, address=addresses[0],
+                                       log=log, controller_name=self.controller_name, live=self.live,
+                                       axes=[(r._rig, a) for r, a in zip(rigs[1:], addresses[1:])])
             if log is not None:
                 self.logs.append(log)
         except Exception as exc:  # the hardware is missing: START_UP answers 13
@@ -215,9 +233,9 @@ class RtRobot:
             except Exception as exc:
                 self.reports.append({"error": str(exc)})
             self._run = None
-        if self._rig_proc is not None:
-            stop_virtual_rig(self._rig_proc, self._rig_address, "")
-            self._rig_proc = self._rig_address = None
+        for proc, address in self._rigs:
+            stop_virtual_rig(proc, address, "")
+        self._rigs = []
 
     def stop_signalled(self) -> bool:
         """SIGINT/SIGTERM arrived while the loop ran (the loop's handler took it: an
@@ -227,13 +245,16 @@ class RtRobot:
         return bool(self._run.state()["stop_signalled"])
 
     def close(self) -> None:
-        """Safe state, the loop ended, the virtual rig stopped."""
+        """Safe state, the loop ended, the virtual rigs stopped."""
         self._end_run()
+        if self._starters is not None:
+            self._starters.shutdown()
+            self._starters = None
 
     # -- the protocol's Robot ----------------------------------------------------------------------
     def move_to(self, q_m) -> None:
         if self._run is not None:
-            self._run.set(float(np.asarray(q_m, dtype=float)[0]))
+            self._run.set_axes([float(q) for q in np.asarray(q_m, dtype=float)])
 
     def hold(self) -> None:
         if self._run is not None:
@@ -245,10 +266,10 @@ class RtRobot:
 
     def state(self) -> RobotState:
         if self._run is None:
-            return RobotState(np.zeros(1), False, "not_started: the hardware is not up (send START_UP)")
+            return RobotState(np.zeros(len(self.robot.rigs)), False, "not_started: the hardware is not up (send START_UP)")
         s = self._run.state()
-        q = s["position_m"]
-        q = np.array([q if np.isfinite(q) else 0.0])
+        q = np.array(s["positions_m"], dtype=float)
+        q[~np.isfinite(q)] = 0.0
         fault = None
         if s["fault"] is not None:
             fault = s["fault_message"] or s["fault"]
