@@ -223,6 +223,9 @@ pub fn run(mut opts: RunOptions) -> Result<RunReport, RtError> {
             profile.check_within(a.rig.cylinder.stroke_m).map_err(|e| prefixed(&where_, e.into()))?;
             check_profile_in_limits(&profile, &s, &where_)?;
         }
+        if backend == Backend::Comedi {
+            check_comedi_channels_free(&axes, &s, &where_)?;
+        }
         let addr = a.address.clone().unwrap_or_else(|| s.virtual_.address.clone());
         let hw = match a.hardware {
             Some(h) => h,
@@ -355,6 +358,32 @@ fn prefixed(where_: &str, e: RtError) -> RtError {
         RtError::Hardware(m) => RtError::Hardware(format!("{where_}{m}")),
         RtError::Io(m) => RtError::Io(format!("{where_}{m}")),
     }
+}
+
+/// On one card, each axis has its own encoder counter and its own valve outputs
+/// (`[hardware.comedi]` of its rig): two axes on one counter would both read one
+/// encoder, two on one analog output would fight over one valve.
+fn check_comedi_channels_free(axes: &[AxisSetup], s: &RtSettings, where_: &str) -> Result<(), RtError> {
+    let c = &s.comedi;
+    for (j, other) in axes.iter().enumerate() {
+        let o = &other.settings.comedi;
+        if o.device != c.device {
+            continue;
+        }
+        if (o.counter_subdevice, o.counter_channel) == (c.counter_subdevice, c.counter_channel) {
+            return Err(RtError::Input(format!(
+                "{where_}hardware.comedi.counter_channel: got {} (subdevice {} of {}); allowed: a counter no other axis uses (axis {j} reads it)",
+                c.counter_channel, c.counter_subdevice, c.device
+            )));
+        }
+        if o.ao_subdevice == c.ao_subdevice && c.valve_channels.iter().any(|ch| o.valve_channels.contains(ch)) {
+            return Err(RtError::Input(format!(
+                "{where_}hardware.comedi.valve_channels: got {:?} (subdevice {} of {}); allowed: outputs no other axis drives (axis {j} drives {:?})",
+                c.valve_channels, c.ao_subdevice, c.device, o.valve_channels
+            )));
+        }
+    }
+    Ok(())
 }
 
 fn check_profile_in_limits(profile: &Profile, settings: &RtSettings, where_: &str) -> Result<(), RtError> {
