@@ -26,6 +26,7 @@ __all__ = [
     "load_profile",
     "simulate",
     "simulate_batch",
+    "simulate_robot",
     "sweep",
     "Rig",
     "Trace",
@@ -40,6 +41,7 @@ _LAZY = {
     "load_profile": "pneumri.profiles",
     "simulate": "pneumri.simulation",
     "simulate_batch": "pneumri.simulation",
+    "simulate_robot": "pneumri.navigation.robot",
     "sweep": "pneumri.sweep",  # the module is callable: pneumri.sweep(controllers, n, seed, spread, ...)
     "Trace": "pneumri.trace",
     "read_log": "pneumri.rt.log",

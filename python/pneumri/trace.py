@@ -129,7 +129,8 @@ class Trace:
     def __init__(self, signals: dict[str, np.ndarray], metrics: Metrics, *, controller: str, rig: str, profile: Any, simulated_time_s: float, wall_time_s: float,
                  controller_kind: str | None = None, rig_label: str | None = None):
         self.signals = {k: np.asarray(v) for k, v in signals.items()}
-        self.units = {k: BY_NAME[k].unit for k in self.signals if k in BY_NAME}
+        # a robot of several axes: axis i's signals are named axis{i}/NAME (docs/navigation.md)
+        self.units = {k: BY_NAME[k.rpartition("/")[2]].unit for k in self.signals if k.rpartition("/")[2] in BY_NAME}
         self._metrics = metrics
         self.controller = controller
         #: the law the controller runs ("smc1" ...), None for a Python controller
@@ -155,13 +156,17 @@ class Trace:
         import pandas as pd
 
         cols = {s.column: self.signals[s.name] * s.scale for s in SIGNALS if s.name in self.signals}
+        # a robot of several axes: axis i's columns are axis{i}/COLUMN, as `read_log` names them
+        for a in sorted({k.partition("/")[0] for k in self.signals if k.startswith("axis") and "/" in k}, key=lambda a: int(a[4:])):
+            cols.update({f"{a}/{s.column}": self.signals[f"{a}/{s.name}"] * s.scale for s in SIGNALS if f"{a}/{s.name}" in self.signals})
         # the tracking error of the encoder reading and of the true position: at the
         # last tick of a step their magnitudes are the step's final_error_mm / final_error_true_mm
-        if "setpoint" in self.signals:
-            if "position" in self.signals:
-                cols["error_mm"] = (self.signals["position"] - self.signals["setpoint"]) * 1e3
-            if "position_true" in self.signals:
-                cols["error_true_mm"] = (self.signals["position_true"] - self.signals["setpoint"]) * 1e3
+        for p in [""] + sorted({k[: k.index("/") + 1] for k in self.signals if k.startswith("axis") and "/" in k}):
+            if p + "setpoint" in self.signals:
+                if p + "position" in self.signals:
+                    cols[p + "error_mm"] = (self.signals[p + "position"] - self.signals[p + "setpoint"]) * 1e3
+                if p + "position_true" in self.signals:
+                    cols[p + "error_true_mm"] = (self.signals[p + "position_true"] - self.signals[p + "setpoint"]) * 1e3
         return pd.DataFrame(cols)
 
     def to_csv(self, path) -> None:

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import pneumri
 from pneumri.navigation import igtl
 
 pyigtl = pytest.importorskip("pyigtl")
@@ -226,6 +227,16 @@ def test_cartesian_xyz_reaches_the_target_and_the_log_agrees(serve):
     assert first_safe[0] == first_safe[1] == first_safe[2], first_safe
     assert all(t[f"axis{i}/supervisor"] != "ok" for t in log.ticks[first_safe[0]:] for i in range(3))
     assert len(log.run["axes"]) == 2, "the run record lists the axes after the first"
+    # read_log: the loop's columns once, each axis's with its prefix, as simulate_robot names them
+    df = pneumri.read_log(s.log)
+    assert np.allclose(df["axis2/position_mm"], [t["axis2/position"] * 1e3 for t in log.ticks])
+    assert list(df["axis1/supervisor"]) == [t["axis1/supervisor"] for t in log.ticks]
+    assert "position_mm" not in df.columns and "supervisor" not in df.columns and "period_s" in df.columns
+    from pneumri.profiles import step_profile
+
+    simulated = pneumri.simulate_robot("cartesian-xyz", "smc1", step_profile(0, 10, 0.05, 0.1)).to_pandas().columns
+    axis_cols = {c for c in simulated if c.startswith("axis") and "error" not in c}
+    assert axis_cols and axis_cols <= set(df.columns), axis_cols - set(df.columns)
 
 
 def test_cartesian_xyz_rig_killed_mid_move_is_a_hardware_failure_on_every_axis(serve):

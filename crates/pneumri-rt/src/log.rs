@@ -228,20 +228,21 @@ fn tick_json(r: &TickRecord, out: &mut String) {
 }
 
 /// The tick message of a robot of several axes: the loop's fields once (tick,
-/// period, work, latency, overruns), then each axis's fields with the prefix
+/// t, period, work, latency, overruns), then each axis's fields with the prefix
 /// `axis{i}/` (`axis0/position`, `axis1/supervisor`, ...).
 fn robot_tick_json(axes: &[TickRecord], out: &mut String) {
     out.clear();
     let r0 = &axes[0];
     let _ = write!(out, "{{\"tick\":{},", r0.tick);
-    for (k, v) in [("period", r0.period_s), ("work", axes[axes.len() - 1].work_s), ("latency", r0.latency_s)] {
+    for (k, v) in [("t", r0.sample.t_s), ("period", r0.period_s), ("work", axes[axes.len() - 1].work_s), ("latency", r0.latency_s)] {
         let _ = write!(out, "\"{k}\":");
         num(out, v);
         out.push(',');
     }
     let _ = write!(out, "\"overruns\":{}", r0.overruns);
     for (i, r) in axes.iter().enumerate() {
-        let signals = SIGNALS.iter().map(|(name, _)| *name).zip(r.sample.values());
+        // the time is the loop's (above), every other signal the axis's
+        let signals = SIGNALS.iter().map(|(name, _)| *name).zip(r.sample.values()).filter(|(name, _)| *name != "t");
         for (k, v) in std::iter::once(("force_volts", r.force_volts)).chain(signals) {
             let _ = write!(out, ",\"axis{i}/{k}\":");
             num(out, v);

@@ -24,6 +24,7 @@ from concurrent.futures import ThreadPoolExecutor
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -276,3 +277,52 @@ class RtRobot:
         elif s["ended"]:
             fault = "ended: the real-time loop has ended"
         return RobotState(q, bool(s["settled"]), fault)
+
+
+def simulate_robot(robot: "RobotFile | str" = "cartesian-xyz", controller: Any = "smc1", profiles: Any = "fig6", *,
+                   overrides: Sequence[str] = (), tissue: bool | None = None):
+    """Simulate a robot: every axis under its own controller (built from `controller`)
+    on its own rig, all on one clock, the control rate the axes share.
+
+    The axes of a Cartesian robot are mechanically independent plants (each carries its
+    own slider; the model couples them nowhere), so the robot's run is each axis's
+    `pneumri.simulate` on the common time grid. `profiles`: one profile (a `Profile` or a
+    name) for every axis, or a sequence with one per axis; all must last equally long.
+    `overrides`: ``axis.N.KEY=VALUE`` as for `load_robot`.
+
+    Returns a `Trace` whose time is ``t`` and whose other signals are per axis,
+    ``axis{i}/NAME`` (``axis0/position``, ``axis2/p1`` ...; `to_pandas` columns
+    ``axis{i}/position_mm`` ...: the names `pneumri.read_log` gives a robot's log).
+    Its metrics are the robot's: every axis's steps, the largest errors, all settled."""
+    import math
+
+    from pneumri.profiles import Profile, load_profile
+    from pneumri.simulation import simulate
+    from pneumri.trace import Metrics, Trace
+
+    r = robot if isinstance(robot, RobotFile) else load_robot(robot, list(overrides))
+    n = len(r.rigs)
+    if isinstance(profiles, (str, Profile)):
+        profiles = [profiles] * n
+    profiles = list(profiles)
+    if len(profiles) != n:
+        raise InputError(f"profiles: got {len(profiles)}; allowed: one profile for every axis, or one per axis ({n})")
+    profiles = [p if isinstance(p, Profile) else load_profile(p) for p in profiles]
+    for i, (rig, p) in enumerate(zip(r.rigs, profiles)):
+        if rig["control.rate_hz"] != r.rigs[0]["control.rate_hz"]:
+            raise InputError(f"axis {i}: control.rate_hz: got {rig['control.rate_hz']} Hz; allowed: the rate of axis 0 "
+                             f"({r.rigs[0]['control.rate_hz']} Hz): one clock for every axis")
+        if p.end_s != profiles[0].end_s:
+            raise InputError(f"profile of axis {i}: lasts {p.end_s} s; allowed: as long as axis 0's ({profiles[0].end_s} s): one clock for every axis")
+    traces = [simulate(rig, controller, p, tissue=tissue) for rig, p in zip(r.rigs, profiles)]
+    signals = {"t": traces[0]["t"]}
+    for i, tr in enumerate(traces):
+        signals.update({f"axis{i}/{k}": v for k, v in tr.signals.items() if k != "t"})
+    ms = [tr.metrics() for tr in traces]
+    true_errors = [m.max_final_error_true_m for m in ms if not math.isnan(m.max_final_error_true_m)]
+    metrics = Metrics(steps=[s for m in ms for s in m.steps], max_final_error_m=max(m.max_final_error_m for m in ms),
+                      max_p2p_oscillation_m=max(m.max_p2p_oscillation_m for m in ms), all_settled=all(m.all_settled for m in ms),
+                      max_final_error_true_m=max(true_errors) if true_errors else math.nan, extra={"robot": r.name})
+    return Trace(signals, metrics, controller=traces[0].controller, rig=r.name, profile=profiles,
+                 simulated_time_s=traces[0].simulated_time_s, wall_time_s=sum(tr.wall_time_s for tr in traces),
+                 controller_kind=traces[0].controller_kind, rig_label=r.name)

@@ -83,6 +83,10 @@ def load(path: str | os.PathLike) -> Log:
     del make_reader
     return Log(run=run, ticks=ticks, faults=faults, end=end, truncated=truncated)
 
+#: the loop's fields that are per axis in the log of a robot of several axes (the others,
+#: tick, period, work, latency, overruns, are the loop's, once per tick)
+ROBOT_AXIS_FIELDS = ("encoder_counts", "force_volts", "read_status", "supervisor")
+
 
 def struct_error():
     import struct
@@ -108,13 +112,19 @@ def read_log(path: str | os.PathLike):
 
     log = load(path)
     data: dict[str, Any] = {}
+    # a robot of several axes: axis i's fields and columns are prefixed axis{i}/ (docs/navigation.md)
+    axes = [""] if not (log.run or {}).get("axes") else [f"axis{i}/" for i in range(1 + len(log.run["axes"]))]
     for s in SIGNALS:
-        data[s.column] = np.array([np.nan if (v := t.get(s.name)) is None else v for t in log.ticks], dtype=float) * s.scale
-    for name, column, scale in RT_COLUMNS:
+        # the time is the loop's, once
+        for a in axes if s.name != "t" else [""]:
+            data[a + s.column] = np.array([np.nan if (v := t.get(a + s.name)) is None else v for t in log.ticks], dtype=float) * s.scale
+    for name, column, scale in [(a + n, a + c, k) if n in ROBOT_AXIS_FIELDS else (n, c, k) for n, c, k in RT_COLUMNS for a in axes]:
+        if column in data:
+            continue
         values = [t.get(name) for t in log.ticks]
-        if name == "supervisor":
+        if name.endswith("supervisor"):
             data[column] = values
-        elif name in ("tick", "encoder_counts", "overruns", "read_status"):
+        elif name.rpartition("/")[2] in ("tick", "encoder_counts", "overruns", "read_status"):
             data[column] = np.array(values, dtype=np.int64)
         else:
             data[column] = np.array([np.nan if v is None else v for v in values], dtype=float) * scale
