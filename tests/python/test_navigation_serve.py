@@ -24,10 +24,10 @@ from test_navigation_protocol import Client  # noqa: E402  (the pyigtl client he
 #: a target the test controller reaches from the retracted stop to well within 0.1 mm
 #: on the virtual rig: 50 mm along the needle axis (robot frame)
 Q_TARGET_M = 0.050
-#: PID whose integral may exceed the breakaway friction (2.4 N over A1 + A2 = 6.3 kPa):
-#: it pushes the piston out of a rest off the setpoint, so it places the tip within 0.1 mm
-#: (the SMC controllers and the shipped PID, bounded at 6 kPa, rest up to ~0.3 mm off)
-CONTROLLER = ["--controller", "pid", "--controller-set", "integral_limit_pa=12000", "--controller-set", "ki_pa_per_m_s=1e7"]
+#: the precision controller ends each move on the encoder count (docs/controllers.md): it
+#: places the tip within a few µm, well within 0.1 mm (the SMC controllers and the shipped
+#: PID, whose integral is bounded below the breakaway friction, rest up to ~0.3 mm off)
+CONTROLLER = ["--controller", "precision"]
 
 
 class Serve:
