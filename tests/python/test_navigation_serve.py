@@ -375,6 +375,21 @@ def test_start_up_without_the_hardware_is_not_ready():
         robot.close()
 
 
+def test_start_up_of_axes_sharing_card_channels_is_not_ready():
+    """Three desai2011 axes as shipped all name counter 0 and outputs 0, 1 of one card:
+    START_UP is refused (13) with the field of the later axis, before the card is touched."""
+    from pneumri.navigation.robot import RtRobot, load_robot
+    from pneumri.navigation.server import ProtocolSession
+
+    robot = RtRobot(load_robot("cartesian-xyz"), backend="comedi")
+    try:
+        r = ProtocolSession(robot).handle(igtl.Message("STRING", "CMD_0001", "START_UP"))
+        assert [(m.device, m.content.code) for m in r if m.type == "STATUS"][-1] == ("START_UP", 13)
+        assert robot.start_error.startswith("axis 1: hardware.comedi.counter_channel: got 0"), robot.start_error
+    finally:
+        robot.close()
+
+
 def test_robot_file_errors_name_the_field(tmp_path):
     from pneumri.errors import InputError
     from pneumri.navigation.robot import load_robot
