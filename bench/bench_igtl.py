@@ -1,6 +1,6 @@
 """Benchmark: latency of the OpenIGTLink robot server (`pneumri serve`) on loopback.
 
-    .venv/bin/python bench/bench_igtl.py [--commands 100]
+    .venv/bin/python bench/bench_igtl.py [--commands 100] [--robot desai2011|cartesian-xyz]
 
 1. command -> ACK: a client sends STRING CMD_nnnn PLANNING and waits for STRING ACK_nnnn,
    100 times; the reference, timed in the same run, is a plain TCP echo of the same bytes
@@ -10,7 +10,8 @@
    by 2 counts towards it (pneumatic line and valve delays included); then STOP, and the
    next target (alternately 40 and 60 mm along the needle axis), 100 times.
 
-The robot is the real-time loop of `desai2011` on a self-started virtual rig.
+The robot is the real-time loop of `desai2011` (or `--robot cartesian-xyz`: the targets along
+its z axis, the loop ticking all three axes) on self-started virtual rigs.
 """
 
 from __future__ import annotations
@@ -69,9 +70,13 @@ def echo_reference(payload: bytes, n: int) -> list[float]:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--commands", type=int, default=100)
-    n = ap.parse_args().commands
-    print(f"bench_igtl: {platform.machine()}, {n} commands on loopback")
-    robot = RtRobot(load_robot("desai2011"), backend="virtual", controller="pid")
+    ap.add_argument("--robot", default="desai2011")
+    args = ap.parse_args()
+    n = args.commands
+    print(f"bench_igtl: {platform.machine()}, {n} commands on loopback, robot {args.robot}")
+    robot = RtRobot(load_robot(args.robot), backend="virtual", controller="pid")
+    # the axis the targets move (along z of the robot frame)
+    z_axis = int(np.argmax(robot.kinematics.directions[:, 2]))
     server = RobotServer(robot, port=0)
     th = threading.Thread(target=server.serve_forever, daemon=True)
     th.start()
@@ -103,16 +108,16 @@ def main() -> None:
             recv_until(sock, reader, lambda m: m.device == "TARGETING")
             sock.sendall(pyigtl.TransformMessage(np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, goal_mm], [0, 0, 0, 1.0]]), device_name=f"TGT_{k:04d}").pack())
             assert recv_until(sock, reader, lambda m: m.device == "TARGET" and m.type == "STATUS").content.code == 1
-            start = robot._run.state()["position_m"]
+            start = robot._run.state()["positions_m"][z_axis]
             direction = np.sign(goal_mm * 1e-3 - start)
             t0 = time.perf_counter()
             command(3000 + k, "MOVE_TO_TARGET")
             t_set = None
             while time.perf_counter() - t0 < 2.0:
                 s = robot._run.state()
-                if t_set is None and abs(s["setpoint_m"] - goal_mm * 1e-3) < 1e-9:
+                if t_set is None and abs(s["setpoints_m"][z_axis] - goal_mm * 1e-3) < 1e-9:
                     t_set = time.perf_counter() - t0
-                if (s["position_m"] - start) * direction >= 2 * count_m:
+                if (s["positions_m"][z_axis] - start) * direction >= 2 * count_m:
                     to_motion.append(time.perf_counter() - t0)
                     break
                 time.sleep(0.0002)
