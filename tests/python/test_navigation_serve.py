@@ -184,6 +184,7 @@ def test_cartesian_xyz_reaches_the_target_and_the_log_agrees(serve):
     st, dt = _status(c, "START_UP")
     assert st.code == 1 and dt < 5
     assert len(s.rig_pids()) == 3, "one virtual rig per axis"
+    _command(c, 2, "PLANNING")
     # identity first (a target on the robot's own axes), then a rotated, translated calibration
     rot = np.array([[0.0, -1.0, 0.0], [0.6, 0.0, -0.8], [0.8, 0.0, 0.6]])
     assert np.allclose(rot.T @ rot, np.eye(3)) and np.isclose(np.linalg.det(rot), 1.0)
@@ -208,8 +209,9 @@ def test_cartesian_xyz_reaches_the_target_and_the_log_agrees(serve):
     assert len(positions) >= 3 and max(gaps) < 5.0
     tip = final.content[:3, 3]
     assert np.linalg.norm(tip - target) < 0.1, (tip, target)
-    _command(c, 30, "EMERGENCY")
-    assert _status(c, "EMERGENCY")[0].code == 1
+    for n, phase in enumerate(("MANUAL", "STOP", "EMERGENCY"), start=30):
+        _command(c, n, phase)
+        assert _status(c, phase)[0].code == 1
     c.sock.close()
     assert s.close() == 0
     from pneumri.rt.log import load
