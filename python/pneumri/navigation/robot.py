@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import os
 import time
-from concurrent.futures import ThreadPoolExecutor
 import tomllib
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
@@ -180,7 +180,6 @@ class RtRobot:
         rigs = self.robot.rigs
         try:
             if self.backend == "virtual":
-                # started side by side: each takes the better part of a second to come up
                 # started side by side (each takes about a second to come up), from threads
                 # that live as long as the robot: a rig dies with the thread that started it
                 # (its parent-death signal), as it dies with a killed server
