@@ -144,7 +144,8 @@ class Trace:
         self.signals = {k: np.asarray(v) for k, v in signals.items()}
         #: signals beyond `pneumri.signals.SIGNALS`: name -> (display column, display scale, SI unit)
         self.extra_columns = dict(extra_columns or {})
-        self.units = {k: BY_NAME[k].unit for k in self.signals if k in BY_NAME}
+        # a robot of several axes: axis i's signals are named axis{i}/NAME (docs/navigation.md)
+        self.units = {k: BY_NAME[k.rpartition("/")[2]].unit for k in self.signals if k.rpartition("/")[2] in BY_NAME}
         self.units.update({k: unit for k, (_c, _s, unit) in self.extra_columns.items() if k in self.signals})
         #: whether `to_pandas` adds the tracking errors (`error_mm`, `error_true_mm`) as trace.csv does
         self.error_columns = error_columns
@@ -206,17 +207,23 @@ class Trace:
         import pandas as pd
 
         cols = {s.column: self.signals[s.name] * s.scale for s in SIGNALS if s.name in self.signals}
+        # a robot of several axes: axis i's columns are axis{i}/COLUMN, as `read_log` names them
+        prefixes = sorted({k[: k.index("/") + 1] for k in self.signals if k.startswith("axis") and "/" in k}, key=lambda a: int(a[4:-1]))
+        for a in prefixes:
+            cols.update({f"{a}{s.column}": self.signals[f"{a}{s.name}"] * s.scale for s in SIGNALS if f"{a}{s.name}" in self.signals})
         for name, (column, scale, _unit) in self.extra_columns.items():
             if name in self.signals:
                 values = self.signals[name]
                 cols[column] = values * scale if scale != 1.0 else values
         # the tracking error of the encoder reading and of the true position: at the
         # last tick of a step their magnitudes are the step's final_error_mm / final_error_true_mm
-        if self.error_columns and "setpoint" in self.signals:
-            if "position" in self.signals:
-                cols["error_mm"] = (self.signals["position"] - self.signals["setpoint"]) * 1e3
-            if "position_true" in self.signals:
-                cols["error_true_mm"] = (self.signals["position_true"] - self.signals["setpoint"]) * 1e3
+        if self.error_columns:
+            for p in [""] + prefixes:
+                if p + "setpoint" in self.signals:
+                    if p + "position" in self.signals:
+                        cols[p + "error_mm"] = (self.signals[p + "position"] - self.signals[p + "setpoint"]) * 1e3
+                    if p + "position_true" in self.signals:
+                        cols[p + "error_true_mm"] = (self.signals[p + "position_true"] - self.signals[p + "setpoint"]) * 1e3
         df = pd.DataFrame(cols)
         if self.log_info is not None:
             df.attrs.update(self.log_info)

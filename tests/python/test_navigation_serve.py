@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import pneumri
 from pneumri.navigation import igtl
 
 pyigtl = pytest.importorskip("pyigtl")
@@ -23,16 +24,16 @@ from test_navigation_protocol import Client  # noqa: E402  (the pyigtl client he
 #: a target the test controller reaches from the retracted stop to well within 0.1 mm
 #: on the virtual rig: 50 mm along the needle axis (robot frame)
 Q_TARGET_M = 0.050
-#: PID whose integral may exceed the breakaway friction (2.4 N over A1 + A2 = 6.3 kPa):
-#: it pushes the piston out of a rest off the setpoint, so it places the tip within 0.1 mm
-#: (the SMC controllers and the shipped PID, bounded at 6 kPa, rest up to ~0.3 mm off)
-CONTROLLER = ["--controller", "pid", "--controller-set", "integral_limit_pa=12000", "--controller-set", "ki_pa_per_m_s=1e7"]
+#: the precision controller ends each move on the encoder count (docs/controllers.md): it
+#: places the tip within a few µm, well within 0.1 mm (the SMC controllers and the shipped
+#: PID, whose integral is bounded below the breakaway friction, rest up to ~0.3 mm off)
+CONTROLLER = ["--controller", "precision"]
 
 
 class Serve:
-    def __init__(self, tmp_path: Path, *extra: str):
+    def __init__(self, tmp_path: Path, *extra: str, robot: str = "desai2011"):
         self.log = tmp_path / "serve.mcap"
-        cmd = [sys.executable, "-m", "pneumri", "serve", "--robot", "desai2011", "--backend", "virtual",
+        cmd = [sys.executable, "-m", "pneumri", "serve", "--robot", robot, "--backend", "virtual",
                *CONTROLLER, "--igtl-port", "0", "--log", str(self.log), *extra]
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         line = self.proc.stdout.readline()
@@ -40,11 +41,14 @@ class Serve:
         host, port = line.strip().rsplit(" ", 1)[-1].rsplit(":", 1)
         self.address = (host, int(port))
 
+    def rig_pids(self) -> list[int]:
+        # the rigs are started by the server's threads: children are listed per thread
+        return [int(k) for task in Path(f"/proc/{self.proc.pid}/task").iterdir() for k in (task / "children").read_text().split()]
+
     def rig_pid(self) -> int:
-        # the rig is started by the server's thread: children are listed per thread
-        kids = [k for task in Path(f"/proc/{self.proc.pid}/task").iterdir() for k in (task / "children").read_text().split()]
+        kids = self.rig_pids()
         assert len(kids) == 1, kids
-        return int(kids[0])
+        return kids[0]
 
     def close(self) -> int:
         if self.proc.poll() is None:
@@ -60,8 +64,8 @@ class Serve:
 def serve(tmp_path):
     servers = []
 
-    def start(*extra):
-        s = Serve(tmp_path, *extra)
+    def start(*extra, robot="desai2011"):
+        s = Serve(tmp_path, *extra, robot=robot)
         servers.append(s)
         return s
 
@@ -142,6 +146,10 @@ def test_normal_sequence_reaches_the_target_and_the_log_agrees(serve):
     for n, phase in enumerate(("MANUAL", "STOP", "EMERGENCY"), start=30):
         _command(c, n, phase)
         assert _status(c, phase)[0].code == 1
+    # the loop has ended in the safe state: a move is not ready (13) until a START_UP
+    _command(c, 40, "MOVE_TO_TARGET")
+    refused = _status(c, "MOVE_TO_TARGET")[0]
+    assert refused.code == 13 and "EMERGENCY" in refused.text, refused
     c.sock.close()
     assert s.close() == 0
     from pneumri.rt.log import load
@@ -159,6 +167,110 @@ def test_normal_sequence_reaches_the_target_and_the_log_agrees(serve):
 
     # no profile end: the run was to last until stopped, so every tick was expected
     assert summary(s.log)["expected_ticks"] == log.end["ticks"] == len(ticks)
+
+
+#: a point of the cartesian-xyz robot inside every axis's range: 30, 45, 60 mm along x, y, z
+Q_XYZ_M = np.array([0.030, 0.045, 0.060])
+
+
+def test_cartesian_xyz_reaches_the_target_and_the_log_agrees(serve):
+    """Three axes in one loop: the target in scanner coordinates through a rotated,
+    translated calibration; inverse kinematics spreads it over the axes, every axis
+    settles, and the tip (forward kinematics of the three encoders) is the target."""
+    s = serve(robot="cartesian-xyz")
+    assert len(s.rig_pids()) == 0, "no rig before START_UP"
+    c = Client(s.address)
+    _command(c, 1, "START_UP")
+    st, dt = _status(c, "START_UP")
+    assert st.code == 1 and dt < 5
+    assert len(s.rig_pids()) == 3, "one virtual rig per axis"
+    _command(c, 2, "PLANNING")
+    # identity first (a target on the robot's own axes), then a rotated, translated calibration
+    rot = np.array([[0.0, -1.0, 0.0], [0.6, 0.0, -0.8], [0.8, 0.0, 0.6]])
+    assert np.allclose(rot.T @ rot, np.eye(3)) and np.isclose(np.linalg.det(rot), 1.0)
+    for n, cal in ((10, np.eye(4)), (12, _pose([-40.0, 25.0, 110.0], rot))):
+        _command(c, n, "CALIBRATION")
+        c.send_tf(f"CLB_{n:04d}", cal)
+        assert _status(c, "CALIBRATION")[0].code == 1
+        _command(c, n + 1, "TARGETING")
+        assert _status(c, "TARGETING")[0].code == 1
+        target = (cal @ np.append(Q_XYZ_M * 1e3, 1.0))[:3]
+        c.send_tf(f"TGT_{n + 1:04d}", _pose(target))
+        assert _status(c, "TARGET")[0].code == 1
+        reached = c.until(lambda m: m.device == "TARGET" and m.type == "TRANSFORM").content[:3, 3]
+        assert np.allclose(reached, target, atol=1e-3), "the target as the robot will reach it"
+    # out of reach: a point beyond axis 2's stroke (soft limit 150.4 mm)
+    c.send_tf("TGT_0014", _pose((cal @ np.array([30.0, 45.0, 200.0, 1.0]))[:3]))
+    assert _status(c, "TARGET")[0].code == 10
+    c.send_tf("TGT_0015", _pose(target))
+    assert _status(c, "TARGET")[0].code == 1
+    arrival, positions, final, gaps = _move(c)
+    assert arrival.code == 1, arrival
+    assert len(positions) >= 3 and max(gaps) < 5.0
+    tip = final.content[:3, 3]
+    assert np.linalg.norm(tip - target) < 0.1, (tip, target)
+    for n, phase in enumerate(("MANUAL", "STOP", "EMERGENCY"), start=30):
+        _command(c, n, phase)
+        assert _status(c, phase)[0].code == 1
+    c.sock.close()
+    assert s.close() == 0
+    from pneumri.rt.log import load
+
+    log = load(s.log)
+    # one tick message carries every axis: axis0/..., axis1/..., axis2/...
+    ok = [t for t in log.ticks if all(t[f"axis{i}/supervisor"] == "ok" for i in range(3))]
+    q_logged = np.array([ok[-1][f"axis{i}/position"] for i in range(3)])
+    assert np.all(np.abs(q_logged - Q_XYZ_M) < 0.1e-3), q_logged
+    # the reported tip is the forward kinematics of the logged encoders, in the scanner
+    assert np.linalg.norm((cal @ np.append(q_logged * 1e3, 1.0))[:3] - tip) < 0.03, "the log and CURRENT_POSITION disagree"
+    # the emergency: one fault record, and every axis in the safe state from the same tick on
+    assert [f["cause"] for f in log.faults] == ["operator_stop"]
+    first_safe = [next(k for k, t in enumerate(log.ticks) if t[f"axis{i}/supervisor"] != "ok") for i in range(3)]
+    assert first_safe[0] == first_safe[1] == first_safe[2], first_safe
+    assert all(t[f"axis{i}/supervisor"] != "ok" for t in log.ticks[first_safe[0]:] for i in range(3))
+    assert len(log.run["axes"]) == 2, "the run record lists the axes after the first"
+    # read_log: the loop's columns once, each axis's with its prefix, as simulate_robot names them
+    df = pneumri.read_log(s.log).to_pandas()
+    assert np.allclose(df["axis2/position_mm"], [t["axis2/position"] * 1e3 for t in log.ticks])
+    assert list(df["axis1/supervisor"]) == [t["axis1/supervisor"] for t in log.ticks]
+    assert "position_mm" not in df.columns and "supervisor" not in df.columns and "period_s" in df.columns
+    from pneumri.profiles import step_profile
+
+    simulated = pneumri.simulate_robot("cartesian-xyz", "smc1", step_profile(0, 10, 0.05, 0.1)).to_pandas().columns
+    axis_cols = {c for c in simulated if c.startswith("axis") and "error" not in c}
+    assert axis_cols and axis_cols <= set(df.columns), axis_cols - set(df.columns)
+
+
+def test_cartesian_xyz_rig_killed_mid_move_is_a_hardware_failure_on_every_axis(serve):
+    s = serve(robot="cartesian-xyz")
+    c = Client(s.address)
+    _command(c, 1, "START_UP")
+    assert _status(c, "START_UP")[0].code == 1
+    _command(c, 10, "CALIBRATION")
+    c.send_tf("CLB_0010", np.eye(4))
+    _status(c, "CALIBRATION")
+    _command(c, 11, "TARGETING")
+    _status(c, "TARGETING")
+    c.send_tf("TGT_0011", _pose([100.0, 100.0, 100.0]))
+    assert _status(c, "TARGET")[0].code == 1
+    _command(c, 20, "MOVE_TO_TARGET")
+    c.until(lambda m: m.device == "CURRENT_POSITION")
+    # the rig of one axis dies (which one: whichever the server started second)
+    os.kill(sorted(s.rig_pids())[1], signal.SIGKILL)
+    m = c.until(lambda m: m.type == "STATUS" and m.content.code == 18, timeout=5.0)
+    assert m.device == "CURRENT_STATUS" and "comm" in m.content.text and m.content.text.startswith("axis "), m.content.text
+    c.sock.close()
+    assert s.close() == 0
+    from pneumri.rt.log import load
+
+    log = load(s.log)
+    assert len(log.faults) == 1 and log.faults[0]["cause"] in ("comm_lost", "comm_timeout")
+    dead = log.faults[0]["axis"]
+    assert m.content.text.startswith(f"axis {dead}:")
+    # every axis, not only the dead one's, in the safe state from the fault's tick on
+    k = next(k for k, t in enumerate(log.ticks) if t[f"axis{dead}/supervisor"] != "ok")
+    assert all(t[f"axis{i}/supervisor"] != "ok" for t in log.ticks[k:] for i in range(3))
+    assert all(log.ticks[k - 1][f"axis{i}/supervisor"] == "ok" for i in range(3))
 
 
 def test_refusals_stop_emergency_and_malformed_messages(serve):
@@ -265,6 +377,21 @@ def test_start_up_without_the_hardware_is_not_ready():
         robot.close()
 
 
+def test_start_up_of_axes_sharing_card_channels_is_not_ready():
+    """Three desai2011 axes as shipped all name counter 0 and outputs 0, 1 of one card:
+    START_UP is refused (13) with the field of the later axis, before the card is touched."""
+    from pneumri.navigation.robot import RtRobot, load_robot
+    from pneumri.navigation.server import ProtocolSession
+
+    robot = RtRobot(load_robot("cartesian-xyz"), backend="comedi")
+    try:
+        r = ProtocolSession(robot).handle(igtl.Message("STRING", "CMD_0001", "START_UP"))
+        assert [(m.device, m.content.code) for m in r if m.type == "STATUS"][-1] == ("START_UP", 13)
+        assert robot.start_error.startswith("axis 1: hardware.comedi.counter_channel: got 0"), robot.start_error
+    finally:
+        robot.close()
+
+
 def test_robot_file_errors_name_the_field(tmp_path):
     from pneumri.errors import InputError
     from pneumri.navigation.robot import load_robot
@@ -286,6 +413,27 @@ def test_robot_file_errors_name_the_field(tmp_path):
     with pytest.raises(InputError, match="axis.N.KEY"):
         load_robot("desai2011", ["axis.1.piston.mass_kg=1"])
     assert load_robot("desai2011", ["axis.0.piston.mass_kg=0.8"]).rigs[0]["piston.mass_kg"] == 0.8
+
+
+def test_builtin_robots_are_compiled_in_with_per_axis_overrides(tmp_path, monkeypatch):
+    """The built-in robots come with the package (not from the repo's robots/ folder): they
+    load from any working directory, and axis.N.KEY changes axis N's rig only."""
+    from pneumri import _core
+    from pneumri.navigation.robot import builtin_robot_names, load_robot
+
+    monkeypatch.chdir(tmp_path)
+    assert {"desai2011", "cartesian-xyz"} <= set(builtin_robot_names())
+    # the robot files as shipped are what the package carries
+    repo_robots = Path(__file__).resolve().parents[2] / "robots"
+    assert dict(_core.BUILTIN_ROBOTS) == {p.stem: p.read_text(encoding="utf-8") for p in repo_robots.glob("*.toml")}
+    xyz = load_robot("cartesian-xyz", ["axis.2.piston.mass_kg=0.8"])
+    k = xyz.kinematics()
+    # three desai2011 axes along x, y, z from one origin: q = (10, 20, 30) mm is that point
+    assert xyz.name == "cartesian-xyz" and k.axes == 3
+    assert np.allclose(k.tip([0.010, 0.020, 0.030]), [0.010, 0.020, 0.030])
+    assert np.allclose(k.limits_m, [[0.0, 0.1524 - 0.002]] * 3)
+    assert [r["piston.mass_kg"] for r in xyz.rigs] == [xyz.rigs[0]["piston.mass_kg"]] * 2 + [0.8]
+    assert xyz.rigs[0]["piston.mass_kg"] != 0.8
 
 
 def test_serve_input_errors_exit_2(tmp_path):

@@ -12,8 +12,8 @@ name or a path, the rig file unchanged) plus its unit direction in the robot fra
 
 An axis's position q is its rig's piston position (q = 0 at the retracted stop); its
 allowed range is the rig's soft limits (`hardware.safety`), the range the loop's
-supervisor enforces. `RtRobot` runs one real-time loop (`_core.rt_start`) whose
-setpoint the protocol writes at run time; it supports robots of one axis.
+supervisor enforces. `RtRobot` runs one real-time loop (`_core.rt_start`) for all
+axes, whose setpoints the protocol writes at run time.
 """
 
 from __future__ import annotations
@@ -21,8 +21,10 @@ from __future__ import annotations
 import os
 import time
 import tomllib
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -30,15 +32,21 @@ from pneumri.errors import InputError
 from pneumri.navigation.kinematics import CartesianRobot
 from pneumri.navigation.server import RobotState
 
-#: the shipped robot files
-ROBOTS_DIR = Path(__file__).resolve().parents[3] / "robots"
 #: how long START_UP waits for the loop's first tick [s] (a self-started virtual
 #: rig answers within ~0.1 s; the protocol allows a status within 5 s)
 START_TIMEOUT_S = 4.0
 
 
+def _builtin_robots() -> dict[str, str]:
+    """The built-in robot files (robots/*.toml), compiled into the core as the built-in rigs
+    are, so that an installed package has them: name -> TOML text."""
+    from pneumri import _core
+
+    return dict(_core.BUILTIN_ROBOTS)
+
+
 def builtin_robot_names() -> list[str]:
-    return sorted(p.stem for p in ROBOTS_DIR.glob("*.toml"))
+    return sorted(_builtin_robots())
 
 
 @dataclass(frozen=True)
@@ -73,17 +81,19 @@ def load_robot(name_or_path: str, overrides: list[str] = ()) -> RobotFile:
     ``axis.N.KEY=VALUE`` (N from 0) applied to axis N's rig."""
     from pneumri.rig import load_rig
 
-    path = ROBOTS_DIR / f"{name_or_path}.toml" if name_or_path in builtin_robot_names() else Path(name_or_path)
-    if not path.is_file():
-        raise InputError(f"--robot: got {name_or_path!r}; allowed: a built-in robot ({', '.join(builtin_robot_names())}) or a path to a robot TOML file")
+    builtin = _builtin_robots()
+    path = Path(name_or_path)
+    if name_or_path not in builtin and not path.is_file():
+        raise InputError(f"--robot: got {name_or_path!r}; allowed: a built-in robot ({', '.join(sorted(builtin))}) or a path to a robot TOML file")
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        text = builtin[name_or_path] if name_or_path in builtin else path.read_text(encoding="utf-8")
+        data = tomllib.loads(text)
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise InputError(f"--robot {name_or_path}: cannot read the robot file: {exc}") from None
     unknown = set(data) - {"name", "origin_m", "tip_offset_m", "axis"}
     if unknown:
         raise InputError(f"--robot {name_or_path}: unknown key(s) {', '.join(sorted(unknown))}; allowed: name, origin_m, tip_offset_m, [[axis]]")
-    name = data.get("name", path.stem)
+    name = data.get("name", name_or_path if name_or_path in builtin else path.stem)
     if not isinstance(name, str) or not name:
         raise InputError(f"--robot {name_or_path}: name: got {name!r}; allowed: a non-empty string")
     axes = data.get("axis")
@@ -97,7 +107,8 @@ def load_robot(name_or_path: str, overrides: list[str] = ()) -> RobotFile:
             raise InputError(f"--set: got {spec!r}; allowed: axis.N.KEY=VALUE with N an axis index 0..{len(axes) - 1} and KEY a rig key")
         per_axis.setdefault(int(parts[1]), []).append(f"{parts[2]}={value}")
     rigs, directions = [], []
-    base = path.parent
+    # a rig path is relative to the robot file (a built-in robot names built-in rigs only)
+    base = Path.cwd() if name_or_path in builtin else path.parent
     for i, a in enumerate(axes):
         where = f"--robot {name_or_path}: axis {i}: "
         bad = set(a) - {"rig", "direction"}
@@ -120,11 +131,13 @@ def load_robot(name_or_path: str, overrides: list[str] = ()) -> RobotFile:
 
 
 class RtRobot:
-    """The real-time loop of a 1-axis robot behind the protocol's `Robot` interface.
+    """The real-time loop of a robot behind the protocol's `Robot` interface: one loop
+    ticks every axis (one controller per axis, built from the same controller file),
+    and a fault of any axis puts every axis in the safe state.
 
-    start_up: brings the backend up (the virtual backend: a virtual rig process started
-    for it, as `pneumri run` does) and starts the loop, holding where the axis is;
-    move_to: the axis setpoint; hold: setpoint := measured position (in the loop);
+    start_up: brings the backend up (the virtual backend: a virtual rig process per axis
+    started for it, as `pneumri run` does) and starts the loop, holding where the axes
+    are; move_to: the axis setpoints; hold: setpoint := measured position (in the loop);
     emergency: the supervisor's safe state at the next tick (an operator stop); a
     supervisor fault shows as `RobotState.fault`. A START_UP after the loop has ended
     (an emergency, a fault) starts a new loop; its log gets a numbered name."""
@@ -133,8 +146,6 @@ class RtRobot:
                  controller_overrides: list[str] = (), log: str | None = None, live: str | None = None):
         from pneumri.controllers import load_controller
 
-        if len(robot.rigs) != 1:
-            raise InputError(f"--robot {robot.name}: {len(robot.rigs)} axes; allowed: `pneumri serve` drives robots of one axis")
         self.robot = robot
         self.kinematics = robot.kinematics()
         self.backend = backend
@@ -146,8 +157,9 @@ class RtRobot:
         self.logs: list[str] = []
         self.reports: list[dict] = []
         self._run = None
-        self._rig_proc = None
-        self._rig_address = None
+        #: the virtual rig processes and their addresses, one per axis
+        self._rigs: list[tuple] = []
+        self._starters: ThreadPoolExecutor | None = None
 
     # -- lifecycle -----------------------------------------------------------------------------
     def _log_path(self) -> str | None:
@@ -165,13 +177,28 @@ class RtRobot:
         if self._run is not None and not self._run.state()["ended"]:
             return True
         self._end_run()
-        rig = self.robot.rigs[0]
+        rigs = self.robot.rigs
         try:
             if self.backend == "virtual":
-                self._rig_proc, self._rig_address, _ = start_virtual_rig(rig)
+                # started side by side (each takes about a second to come up), from threads
+                # that live as long as the robot: a rig dies with the thread that started it
+                # (its parent-death signal), as it dies with a killed server
+                if self._starters is None:
+                    self._starters = ThreadPoolExecutor(len(rigs), thread_name_prefix="virtual-rig")
+                errors = []
+                for f in [self._starters.submit(start_virtual_rig, r) for r in rigs]:
+                    try:
+                        proc, address, _ = f.result()
+                        self._rigs.append((proc, address))
+                    except Exception as exc:
+                        errors.append(exc)
+                if errors:
+                    raise errors[0]
+            addresses = [a for _, a in self._rigs] or [None] * len(rigs)
             log = self._log_path()
-            self._run = _core.rt_start(rig._rig, self.controller._cfg, backend=self.backend, address=self._rig_address,
-                                       log=log, controller_name=self.controller_name, live=self.live)
+            self._run = _core.rt_start(rigs[0]._rig, self.controller._cfg, backend=self.backend, address=addresses[0],
+                                       log=log, controller_name=self.controller_name, live=self.live,
+                                       axes=[(r._rig, a) for r, a in zip(rigs[1:], addresses[1:])])
             if log is not None:
                 self.logs.append(log)
         except Exception as exc:  # the hardware is missing: START_UP answers 13
@@ -206,9 +233,9 @@ class RtRobot:
             except Exception as exc:
                 self.reports.append({"error": str(exc)})
             self._run = None
-        if self._rig_proc is not None:
-            stop_virtual_rig(self._rig_proc, self._rig_address, "")
-            self._rig_proc = self._rig_address = None
+        for proc, address in self._rigs:
+            stop_virtual_rig(proc, address, "")
+        self._rigs = []
 
     def stop_signalled(self) -> bool:
         """SIGINT/SIGTERM arrived while the loop ran (the loop's handler took it: an
@@ -218,13 +245,16 @@ class RtRobot:
         return bool(self._run.state()["stop_signalled"])
 
     def close(self) -> None:
-        """Safe state, the loop ended, the virtual rig stopped."""
+        """Safe state, the loop ended, the virtual rigs stopped."""
         self._end_run()
+        if self._starters is not None:
+            self._starters.shutdown()
+            self._starters = None
 
     # -- the protocol's Robot ----------------------------------------------------------------------
     def move_to(self, q_m) -> None:
         if self._run is not None:
-            self._run.set(float(np.asarray(q_m, dtype=float)[0]))
+            self._run.set_axes([float(q) for q in np.asarray(q_m, dtype=float)])
 
     def hold(self) -> None:
         if self._run is not None:
@@ -236,13 +266,62 @@ class RtRobot:
 
     def state(self) -> RobotState:
         if self._run is None:
-            return RobotState(np.zeros(1), False, "not_started: the hardware is not up (send START_UP)")
+            return RobotState(np.zeros(len(self.robot.rigs)), False, "not_started: the hardware is not up (send START_UP)")
         s = self._run.state()
-        q = s["position_m"]
-        q = np.array([q if np.isfinite(q) else 0.0])
+        q = np.array(s["positions_m"], dtype=float)
+        q[~np.isfinite(q)] = 0.0
         fault = None
         if s["fault"] is not None:
             fault = s["fault_message"] or s["fault"]
         elif s["ended"]:
             fault = "ended: the real-time loop has ended"
         return RobotState(q, bool(s["settled"]), fault)
+
+
+def simulate_robot(robot: "RobotFile | str" = "cartesian-xyz", controller: Any = "smc1", profiles: Any = "fig6", *,
+                   overrides: Sequence[str] = (), tissue: bool | None = None):
+    """Simulate a robot: every axis under its own controller (built from `controller`)
+    on its own rig, all on one clock, the control rate the axes share.
+
+    The axes of a Cartesian robot are mechanically independent plants (each carries its
+    own slider; the model couples them nowhere), so the robot's run is each axis's
+    `pneumri.simulate` on the common time grid. `profiles`: one profile (a `Profile` or a
+    name) for every axis, or a sequence with one per axis; all must last equally long.
+    `overrides`: ``axis.N.KEY=VALUE`` as for `load_robot`.
+
+    Returns a `Trace` whose time is ``t`` and whose other signals are per axis,
+    ``axis{i}/NAME`` (``axis0/position``, ``axis2/p1`` ...; `to_pandas` columns
+    ``axis{i}/position_mm`` ...: the names `pneumri.read_log` gives a robot's log).
+    Its metrics are the robot's: every axis's steps, the largest errors, all settled."""
+    import math
+
+    from pneumri.profiles import Profile, load_profile
+    from pneumri.simulation import simulate
+    from pneumri.trace import Metrics, Trace
+
+    r = robot if isinstance(robot, RobotFile) else load_robot(robot, list(overrides))
+    n = len(r.rigs)
+    if isinstance(profiles, (str, Profile)):
+        profiles = [profiles] * n
+    profiles = list(profiles)
+    if len(profiles) != n:
+        raise InputError(f"profiles: got {len(profiles)}; allowed: one profile for every axis, or one per axis ({n})")
+    profiles = [p if isinstance(p, Profile) else load_profile(p) for p in profiles]
+    for i, (rig, p) in enumerate(zip(r.rigs, profiles)):
+        if rig["control.rate_hz"] != r.rigs[0]["control.rate_hz"]:
+            raise InputError(f"axis {i}: control.rate_hz: got {rig['control.rate_hz']} Hz; allowed: the rate of axis 0 "
+                             f"({r.rigs[0]['control.rate_hz']} Hz): one clock for every axis")
+        if p.end_s != profiles[0].end_s:
+            raise InputError(f"profile of axis {i}: lasts {p.end_s} s; allowed: as long as axis 0's ({profiles[0].end_s} s): one clock for every axis")
+    traces = [simulate(rig, controller, p, tissue=tissue) for rig, p in zip(r.rigs, profiles)]
+    signals = {"t": traces[0]["t"]}
+    for i, tr in enumerate(traces):
+        signals.update({f"axis{i}/{k}": v for k, v in tr.signals.items() if k != "t"})
+    ms = [tr.metrics() for tr in traces]
+    true_errors = [m.max_final_error_true_m for m in ms if not math.isnan(m.max_final_error_true_m)]
+    metrics = Metrics(steps=[s for m in ms for s in m.steps], max_final_error_m=max(m.max_final_error_m for m in ms),
+                      max_p2p_oscillation_m=max(m.max_p2p_oscillation_m for m in ms), all_settled=all(m.all_settled for m in ms),
+                      max_final_error_true_m=max(true_errors) if true_errors else math.nan, extra={"robot": r.name})
+    return Trace(signals, metrics, controller=traces[0].controller, rig=r.name, profile=profiles,
+                 simulated_time_s=traces[0].simulated_time_s, wall_time_s=sum(tr.wall_time_s for tr in traces),
+                 controller_kind=traces[0].controller_kind, rig_label=r.name)

@@ -83,6 +83,10 @@ def load(path: str | os.PathLike) -> Log:
     del make_reader
     return Log(run=run, ticks=ticks, faults=faults, end=end, truncated=truncated)
 
+#: the loop's fields that are per axis in the log of a robot of several axes (the others,
+#: tick, period, work, latency, overruns, are the loop's, once per tick)
+ROBOT_AXIS_FIELDS = ("encoder_counts", "force_volts", "read_status", "supervisor")
+
 
 def struct_error():
     import struct
@@ -146,23 +150,31 @@ def _trace(log: Log, metrics=None, run_info: dict[str, Any] | None = None):
     from pneumri.trace import Trace
 
     units = dict(_core.RT_TICK_FIELDS)
+    # a robot of several axes: axis i's signals and per-axis loop fields are prefixed axis{i}/
+    # (docs/navigation.md); the time and the loop's own fields are once per tick
+    axes = [""] if not (log.run or {}).get("axes") else [f"axis{i}/" for i in range(1 + len(log.run["axes"]))]
     signals: dict[str, Any] = {}
     for s in SIGNALS:
-        signals[s.name] = np.array([np.nan if (v := t.get(s.name)) is None else v for t in log.ticks], dtype=float)
-    for name, _column, _scale in RT_COLUMNS:
-        values = [t.get(name) for t in log.ticks]
-        if name == "supervisor":
-            signals[name] = np.array(values, dtype=object)
-        elif name in ("tick", "encoder_counts", "overruns", "read_status"):
-            signals[name] = np.array(values, dtype=np.int64)
-        else:
-            signals[name] = np.array([np.nan if v is None else v for v in values], dtype=float)
+        for a in axes if s.name != "t" else [""]:
+            signals[a + s.name] = np.array([np.nan if (v := t.get(a + s.name)) is None else v for t in log.ticks], dtype=float)
+    extra_columns: dict[str, tuple[str, float, str]] = {}
+    for field_name, column, scale in RT_COLUMNS:
+        for a in axes if field_name in ROBOT_AXIS_FIELDS else [""]:
+            name = a + field_name
+            values = [t.get(name) for t in log.ticks]
+            if field_name == "supervisor":
+                signals[name] = np.array(values, dtype=object)
+            elif field_name in ("tick", "encoder_counts", "overruns", "read_status"):
+                signals[name] = np.array(values, dtype=np.int64)
+            else:
+                signals[name] = np.array([np.nan if v is None else v for v in values], dtype=float)
+            extra_columns[name] = (a + column, scale, units.get(field_name, ""))
     t = signals["t"]
     prof = _logged_profile(log.run)
     return Trace(signals, metrics if metrics is not None else _metrics(log), controller=str(log.run.get("controller", "")),
                  rig=str(log.run.get("rig", "")), profile=prof if prof is not None else LoggedProfile("live setpoints", math.nan, [], math.nan),
                  simulated_time_s=float(t[-1]) if len(t) else 0.0, wall_time_s=float(t[-1]) if len(t) else 0.0,
-                 extra_columns={name: (column, scale, units.get(name, "")) for name, column, scale in RT_COLUMNS},
+                 extra_columns=extra_columns,
                  error_columns=False, run_info=run_info,
                  log_info={"run": log.run, "faults": log.faults, "end": log.end, "truncated": log.truncated})
 
