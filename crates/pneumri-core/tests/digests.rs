@@ -36,11 +36,13 @@ fn run(rig: &Rig, controller: &str, profile: &Profile, tissue: bool) -> u64 {
 // These are the pre-refactor digests (main at 15885a9): issue 10 requires the
 // traces to stay bit-identical through the redesign. A documented bug fix that
 // changes a trace updates its digest here, with the reason in the commit.
+// smc1, smc2, smc3 (and the insertion run, which uses smc1): re-derived gains,
+// issue 11 item 3 (controllers/smc*.toml, docs/controllers.md); pid unchanged.
 const FOPTD_FIG6: &[(&str, u64)] =
-    &[("smc1", 0x711dceb838777d06), ("smc2", 0x590ffd5f1adc7346), ("smc3", 0xe2898bc81a348725), ("pid", 0x7c88f1c8c14ee552)];
+    &[("smc1", 0x74d1342cf453ff79), ("smc2", 0xed3751f070bca16b), ("smc3", 0xb64716326caf46fe), ("pid", 0x7c88f1c8c14ee552)];
 const DISTRIBUTED_FIG6: &[(&str, u64)] =
-    &[("smc1", 0x53605bd1ec4072d6), ("smc2", 0x1c629962bec25668), ("smc3", 0x5d6cec7bc89cd8d1), ("pid", 0xde32dc55e8dc0350)];
-const INSERTION_SMC1: u64 = 0x9acc8e5baf3e54e4;
+    &[("smc1", 0x21fb76d0f80fc5d9), ("smc2", 0xe9cfdb9f0e237459), ("smc3", 0x628eb9219df376b9), ("pid", 0xde32dc55e8dc0350)];
+const INSERTION_SMC1: u64 = 0x3994ae92c3de3f67;
 
 #[test]
 fn fig6_traces_are_bit_identical_to_the_pre_refactor_ones_on_the_foptd_line() {
