@@ -48,3 +48,16 @@ def test_precision_on_the_stress_rig():
     m = pneumri.simulate("desai2011-stress", "precision", "fig6").metrics().to_dict()
     assert m["max_final_error_mm"] <= 0.040, m
     assert m["all_settled"], m
+
+
+def test_precision_on_the_distributed_line_ends_every_step_within_two_counts_at_rest():
+    """Issue 11: on `line.model = "distributed"` every Fig. 6 step <= 2 counts, at rest.
+    The controller is built for the same (distributed) rig: its line model is then the
+    distributed line's own half-rise delay (docs/controllers.md); with the eq. (5)
+    model of the rig file it ended 3 of 7 steps on the count."""
+    rig = pneumri.load_rig("desai2011", {"line.model": "distributed"})
+    m = pneumri.simulate(rig, "precision", "fig6").metrics()
+    assert len(m.steps) == 7
+    for s in m.steps:
+        assert s.final_error_m * 1e3 <= 2 * COUNT_MM * 1.001, f"step to {s.to_m*1e3:.1f} mm: {s.final_error_m*1e6:.1f} um"
+        assert s.settled, f"step to {s.to_m*1e3:.1f} mm not at rest"

@@ -82,6 +82,47 @@ impl LagModel {
     }
 }
 
+/// What the controller knows of the rig, with its model of the line from the
+/// line model the rig uses. For eq. (5) (`foptd`) that is the rig file's
+/// delay, pole and gain. A `distributed` line carries a pressure step as a
+/// front (it rings after it, but has no 31 ms first-order rise): its model is a
+/// pure delay, the time the distributed line itself takes to deliver half of a
+/// step into the cap chamber at mid-stroke at the nominal pressure, computed
+/// once here (desai2011: 31.9 ms; 29–35 ms over the stroke). Should that
+/// computation fail (it does not for a validated rig) the rig file's eq. (5)
+/// values stand.
+pub fn line_knowledge(rig: &Rig) -> PlantKnowledge {
+    let mut plant = PlantKnowledge::from_rig(rig);
+    if rig.line.model == crate::line::LineModel::Distributed {
+        if let Some(t50) = distributed_half_rise_s(rig) {
+            plant.line_delay_s = t50;
+            plant.cascade.line = crate::line::IDENTITY;
+        }
+    }
+    plant
+}
+
+/// Pressure step of the half-rise computation [Pa]: small against the 377 kPa
+/// operating point, so the response is the linear one.
+const HALF_RISE_STEP_PA: f64 = 1000.0;
+/// Length of the computed response [s]: the front arrives within L/c ≈ 26 ms
+/// (9 m line); 0.2 s also covers a line several times longer.
+const HALF_RISE_DURATION_S: f64 = 0.2;
+
+/// The first time the distributed line's chamber pressure (cap side, piston at
+/// mid-stroke, nominal pressure) reaches half of a valve command step [s].
+fn distributed_half_rise_s(rig: &Rig) -> Option<f64> {
+    let params = rig.distributed_line_params();
+    let dt = 0.9 * crate::line_distributed::time_step_limit(&params).ok()?;
+    let mean_abs_pa = rig.nominal_gauge_pa() + rig.supply.atmospheric_pa;
+    let volume_m3 = rig.cylinder.cap_area_m2 * 0.5 * rig.cylinder.stroke_m + rig.cylinder.cap_dead_volume_m3;
+    let (t, y) = crate::line::distributed_step_response(
+        &params, mean_abs_pa, volume_m3, HALF_RISE_STEP_PA, None, HALF_RISE_DURATION_S, dt, 1e-4,
+    )
+    .ok()?;
+    t.iter().zip(&y).find(|(_, &yk)| yk >= 0.5).map(|(&tk, _)| tk)
+}
+
 /// Bounds of the learned breakaway scale [-].
 pub const MIN_FRICTION_SCALE: f64 = 1.0 / 3.0;
 pub const MAX_FRICTION_SCALE: f64 = 3.0;
@@ -127,7 +168,7 @@ pub struct PrecisionController {
 
 impl PrecisionController {
     pub fn new(params: PrecisionParams, estimator: EstimatorParams, rig: &Rig) -> Self {
-        let plant = PlantKnowledge::from_rig(rig);
+        let plant = line_knowledge(rig);
         let t = plant.period_s;
         PrecisionController {
             params,
@@ -288,5 +329,30 @@ impl Controller for PrecisionController {
 
     fn velocity_estimate(&self) -> f64 {
         self.velocity.velocity_m_s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rig(overrides: &[(&str, &str)]) -> Rig {
+        let o: Vec<(String, String)> = overrides.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
+        Rig::builtin("desai2011", &o).unwrap().unwrap()
+    }
+
+    #[test]
+    fn the_line_model_is_the_rig_files_for_eq_5_and_a_front_delay_for_the_distributed_line() {
+        let foptd = rig(&[]);
+        assert_eq!(line_knowledge(&foptd), PlantKnowledge::from_rig(&foptd));
+        let distributed = rig(&[("line.model", "\"distributed\"")]);
+        let k = line_knowledge(&distributed);
+        // no first-order rise, and the front cannot arrive before sound crosses
+        // the 9 m line (L/c = 26 ms at 293 K); the viscous rise to half the step
+        // takes a few ms more (docs/line-model.md: t10 ≈ 28 ms, t50 ≈ 31–33 ms)
+        assert_eq!(k.cascade.line, crate::line::IDENTITY);
+        let sound_m_s = (distributed.air.gamma * distributed.air.gas_constant_j_kg_k * distributed.air.temperature_k).sqrt();
+        let front_s = distributed.line.length_m / sound_m_s;
+        assert!(k.line_delay_s > front_s && k.line_delay_s < front_s + 0.01, "{} vs L/c {front_s}", k.line_delay_s);
     }
 }
