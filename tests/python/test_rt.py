@@ -252,10 +252,9 @@ def test_self_started_virtual_rig_is_quiet(tmp_path):
 
 
 def test_python_column_tables_match_the_rust_ones():
-    """The Python reader's tables name exactly what the Rust core records and the
-    logger writes (pneumri.signals is kept importable without the compiled core)."""
+    """The Python reader's tick columns name exactly the loop's fields the logger
+    writes (the signals' own names come from `_core.SIGNALS`: test_api.py)."""
     from pneumri import _core
     from pneumri.rt.log import RT_COLUMNS
 
-    assert [(s.name, s.unit) for s in SIGNALS] == [tuple(x) for x in _core.SIGNALS]
     assert sorted(name for name, _, _ in RT_COLUMNS) == sorted(name for name, _ in _core.RT_TICK_FIELDS)
