@@ -134,7 +134,7 @@ def test_line_fit_finds_the_true_line(line_fit):
     assert abs(line_fit["line.delay_s"].value / 0.04 - 1.0) < 0.05
 
 
-def test_valve_line_fit_from_a_step_like_fig2():
+def _fig2_step():
     """The Fig. 2 experiment: a command step, the chamber-end pressure (noisy) after valve and line."""
     rig = pneumri.load_rig("desai2011", overrides=_truth(a=VALVE, b=LINE))
     step_kpa = 30.0
@@ -142,16 +142,15 @@ def test_valve_line_fit_from_a_step_like_fig2():
     t = np.concatenate([np.arange(-50, 0) * 1e-3, np.asarray(t)])
     u = np.where(t >= 0.0, step_kpa, 0.0) + 275.8
     y = np.concatenate([np.zeros(50), np.asarray(y)]) * step_kpa + 275.8 + np.random.default_rng(3).normal(0.0, 0.1, t.size)
-    fit = fit_valve_line(t, u, y)
-    assert abs(fit["line.pole_rad_s"].value / 20.0 - 1.0) < 0.15
-    assert abs(fit["line.delay_s"].value / 0.04 - 1.0) < 0.05
-    # one step pins the jump g_v g_l and the slow pole; how the rest splits between
-    # valve and line it resolves poorly, and the reported error says so
-    assert abs(fit["valve.hf_gain"].value * fit["line.hf_gain"].value - 0.7 * 0.35) < 0.02
-    valve_pole, line_pole = fit["valve.pole_rad_s"], fit["line.pole_rad_s"]
-    assert _within_3se(valve_pole, 35.0)
-    assert valve_pole.std / valve_pole.value > 2.0 * line_pole.std / line_pole.value
-    # with the valve known (from a valve fit) the line alone is fitted, within the tolerances
+    return t, u, y
+
+
+def test_valve_line_from_one_step_is_refused_and_fits_with_the_valve_known():
+    """One step cannot split the chain between the two lags: refused, naming the parameter; with
+    the valve known (from a valve fit) the line alone is fitted, within the tolerances."""
+    t, u, y = _fig2_step()
+    with pytest.raises(pneumri.InputError, match=r"valve\+line fit: .*(do not determine (valve|line)\.|two valve/line splits)"):
+        fit_valve_line(t, u, y)
     known = fit_valve_line(t, u, y, valve=(35.0, 0.7))
     assert [e.key for e in known.estimates] == ["line.pole_rad_s", "line.hf_gain", "line.delay_s"]
     assert abs(known["line.pole_rad_s"].value / 20.0 - 1.0) < 0.15
@@ -159,13 +158,59 @@ def test_valve_line_fit_from_a_step_like_fig2():
     assert abs(known["line.delay_s"].value / 0.04 - 1.0) < 0.05
 
 
-def test_valve_line_fit_from_a_multisine():
-    fit = fit_valve_line(*_pressure_record(_truth(a=VALVE, b=LINE), seed=5))
-    for key, true in (("valve.pole_rad_s", 35.0), ("line.pole_rad_s", 20.0)):
-        assert abs(fit[key].value / true - 1.0) < 0.15
-    for key, true in (("valve.hf_gain", 0.7), ("line.hf_gain", 0.35)):
-        assert abs(fit[key].value - true) < 0.05
+def test_valve_line_chain_has_two_splits_and_is_refused_without_the_valve():
+    """(g_v s + p_v)(g_l s + p_l): the zeros p_v/g_v, p_l/g_l can go to either lag with the same
+    response (exactly: swap them and the cascade's samples agree to rounding), so even a
+    multi-sine cannot tell the valve's gain from the line's; the fit says so."""
+    t = np.arange(3000) * 1e-3
+    u = np.sin(2 * np.pi * 3.0 * t) + np.sin(2 * np.pi * 11.0 * t)
+    zv, zl = 35.0 / 0.4, 20.0 / 0.35
+    one = cascade_response(u, 1e-3, [(35.0, 0.4), (20.0, 0.35)], 0.04, before=0.0)
+    other = cascade_response(u, 1e-3, [(35.0, 35.0 / zl), (20.0, 20.0 / zv)], 0.04, before=0.0)
+    assert np.max(np.abs(one - other)) < 1e-9
+    truth = _truth(a={"valve.pole_rad_s": 35.0, "valve.hf_gain": 0.4}, b=LINE)
+    with pytest.raises(pneumri.InputError, match=r"valve\+line fit: .*(two valve/line splits|do not determine (valve|line)\.)"):
+        fit_valve_line(*_pressure_record(truth, seed=6))
+
+
+def test_valve_line_fit_from_a_multisine_with_the_valve_known(valve_fit):
+    valve = (valve_fit["valve.pole_rad_s"].value, valve_fit["valve.hf_gain"].value)
+    fit = fit_valve_line(*_pressure_record(_truth(a=VALVE, b=LINE), seed=5), valve=valve)
+    assert abs(fit["line.pole_rad_s"].value / 20.0 - 1.0) < 0.15
+    assert abs(fit["line.hf_gain"].value - 0.35) < 0.05
     assert abs(fit["line.delay_s"].value / 0.04 - 1.0) < 0.05
+
+
+def test_standard_errors_cover_the_truth_over_repeated_noisy_draws():
+    """Ten noise draws on the same valve and line records: each parameter inside 3 SE in at least
+    9 of 10 draws, and the intervals are not vacuous: 3 SE inside the issue's tolerances (poles
+    15 %, gains 0.05, delay 5 %) and the reported SE of the noise-driven pole no smaller than half
+    the scatter of its estimates (the SE is σ²(JᵀJ)⁻¹ of the output-error residuals)."""
+    noise_pa = 1000.0
+    valve_rig = pneumri.load_rig("desai2011", overrides=_truth(a=VALVE, b=IDENTITY_LINE))
+    line_rig = pneumri.load_rig("desai2011", overrides=_truth(a=IDENTITY_VALVE, b=LINE))
+    records = {}
+    for name, rig in (("valve", valve_rig), ("line", line_rig)):
+        df = run_open_loop(rig, MultiSine(20e3), 3.0)
+        records[name] = (df["t_s"].to_numpy(), df["valve1_command_kpa"].to_numpy() * 1e3, df["p1_kpa"].to_numpy() * 1e3)
+    truth = {"valve.pole_rad_s": 35.0, "valve.hf_gain": 0.7, "line.pole_rad_s": 20.0, "line.hf_gain": 0.35, "line.delay_s": 0.04}
+    tolerance = {"valve.pole_rad_s": 0.15 * 35.0, "valve.hf_gain": 0.05, "line.pole_rad_s": 0.15 * 20.0, "line.hf_gain": 0.05, "line.delay_s": 0.05 * 0.04}
+    inside = {k: 0 for k in truth}
+    values = {k: [] for k in truth}
+    stds = {k: [] for k in truth}
+    for draw in range(10):
+        rng = np.random.default_rng(100 + draw)
+        for name, f in (("valve", fit_valve), ("line", fit_line)):
+            t, u, y = records[name]
+            fit = f(t, u, y + rng.normal(0.0, noise_pa, y.size))
+            for e in fit.estimates:
+                inside[e.key] += _within_3se(e, truth[e.key])
+                values[e.key].append(e.value)
+                stds[e.key].append(e.std)
+                assert 0.0 < 3.0 * e.std < tolerance[e.key], (e.key, e.value, e.std)
+    assert all(n >= 9 for n in inside.values()), inside
+    for key in ("valve.pole_rad_s", "line.pole_rad_s"):
+        assert np.mean(stds[key]) > 0.5 * np.std(values[key], ddof=1), (key, np.mean(stds[key]), np.std(values[key], ddof=1))
 
 
 def test_noise_degrades_gracefully_and_the_errors_grow_with_it():
@@ -219,7 +264,7 @@ def test_dataframes_from_a_trace_fit_like_arrays():
 
     rig = pneumri.load_rig("desai2011", overrides=_truth(a=VALVE, b=LINE))
     df = run_open_loop(rig, MultiSine(20e3), 2.0)
-    framed = fit_frames([("trace", df)], "valve+line")
-    direct = fit_valve_line(df["t_s"], df["valve1_command_kpa"] * 1e3, df["p1_kpa"] * 1e3)
+    framed = fit_frames([("trace", df)], "valve+line", valve=(35.0, 0.7))
+    direct = fit_valve_line(df["t_s"], df["valve1_command_kpa"] * 1e3, df["p1_kpa"] * 1e3, valve=(35.0, 0.7))
     for e in direct.estimates:
         assert framed[e.key].value == pytest.approx(e.value, rel=1e-9)

@@ -47,12 +47,14 @@ def _csv(path, **columns):
 
 def test_fit_writes_a_rig_fragment_report_and_figure(cli, records, tmp_path):
     out = tmp_path / "vl"
-    assert cli("identify", "fit", records["valve_line"], "--component", "valve+line", "--out", out) == 0
+    # the chain alone has two valve/line splits (docs/identify.md): the valve is given, from a valve fit
+    assert cli("identify", "fit", records["valve_line"], "--component", "valve+line", "--valve-pole-rad-s", "35",
+               "--valve-hf-gain", "0.7", "--out", out) == 0
     text = (out / "fit.toml").read_text()
     fragment = tomllib.loads(text)
-    assert set(fragment) == {"valve", "line"}
+    assert set(fragment) == {"line"}
     assert abs(fragment["line"]["delay_s"] / 0.04 - 1.0) < 0.05
-    assert abs(fragment["valve"]["pole_rad_s"] / 35.0 - 1.0) < 0.15
+    assert abs(fragment["line"]["pole_rad_s"] / 20.0 - 1.0) < 0.15
     assert "# ±" in text  # every value carries its standard error
     # the fragment is a valid part of a rig file
     overrides = {f"{s}.{k}": v for s, body in fragment.items() for k, v in body.items()}
@@ -189,3 +191,9 @@ def test_bad_flags(cli, capsys, tmp_path, records):
     _refused(cli, capsys, tmp_path, [records["valve_line"], "--component", "valve+line", "--valve-pole-rad-s", "30"], "only one")
     _refused(cli, capsys, tmp_path, [records["valve_line"], "--component", "valve+line", "--valve-pole-rad-s", "30", "--valve-hf-gain", "1.5"],
              "--valve-hf-gain", "1.5", "[0, 1]")
+
+
+def test_a_chain_without_a_known_valve_is_refused(cli, capsys, tmp_path, records):
+    """The multi-sine through valve and line, no valve given: the data cannot split the chain."""
+    err = _refused(cli, capsys, tmp_path, [records["valve_line"], "--component", "valve+line"], "valve+line fit", "--valve-pole-rad-s")
+    assert "two valve/line splits" in err or "do not determine" in err, err

@@ -25,8 +25,8 @@ trade off exactly (the sampled response depends on e^{−pT} and one numerator
 coefficient, g + (1 − g)(1 − e^{−p(T−φ)}), for any input).  The fit therefore
 finds the whole number of samples m by the cost profile, reports τ at the
 middle of its interval, (m + ½) T, with the standard error T/√12 of a uniform
-position in it, and adds to the gains' variance the part that φ's uncertainty
-moves them by (∂g/∂φ)² T²/12.
+position in it, and adds to the covariance the part that φ's uncertainty
+moves the parameters by, (dθ/dφ)(dθ/dφ)ᵀ T²/12, dθ/dφ from the Jacobian.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ import numpy as np
 from scipy import optimize, signal
 
 from pneumri.errors import InputError
-from pneumri.identify.result import Estimate, Fit, least_squares
+from pneumri.identify.result import Estimate, Fit, covariance
 
 __all__ = ["lag_response", "cascade_response", "fit_valve", "fit_line", "fit_valve_line"]
 
@@ -170,6 +170,63 @@ def _pole_bounds(t: np.ndarray, period: float) -> tuple[float, float]:
     return 0.1 / float(t[-1] - t[0]), 3.0 / period
 
 
+#: a fitted value whose 2-standard-error interval is wider than the parameter's
+#: physical range is not determined by the data, whatever its number: a pole
+#: (> 0) whose 2σ reaches zero (relative error above 50 %, as for friction), an
+#: hf gain (in [0, 1]) whose ±2σ spans more than that whole range (σ > 0.25)
+MAX_POLE_RELATIVE_STD = 0.5
+MAX_GAIN_STD = 0.25
+
+
+def _jacobian(fun, x: np.ndarray) -> np.ndarray:
+    """Central differences of `fun` at `x`, steps relative to each value."""
+    cols = []
+    for i in range(x.size):
+        h = 1e-6 * max(abs(float(x[i])), 1e-3)
+        hi, lo = x.copy(), x.copy()
+        hi[i] += h
+        lo[i] -= h
+        cols.append((fun(hi) - fun(lo)) / (2.0 * h))
+    return np.column_stack(cols)
+
+
+def _output_error_fit(what: str, model, y: np.ndarray, x0, names: list[str], period: float, fraction: float | None, hint: str):
+    """Least squares of model(x, fraction) to `y` in the parameters themselves
+    (poles in rad/s, gains, the level before the record): (x, cov, residual).
+
+    cov = σ² (JᵀJ)⁻¹, J the Jacobian of the output-error residuals at the
+    solution, σ² = |r|²/(n − k) (`result.covariance`, which also refuses a
+    singular design).  With a `fraction` (a delay known to one sample
+    interval, evaluated at its middle) the sub-sample delay φ, which the data
+    cannot resolve, moves the parameters along dθ/dφ = −(JᵀJ)⁻¹ Jᵀ ∂r/∂φ (the
+    least-squares tangent, exact for the one-lag trade-off, where it is
+    ∂g/∂φ = (1 − g) p); its uniform position in the interval adds
+    (dθ/dφ)(dθ/dφ)ᵀ T²/12.  Then every pole and gain must be determined
+    (MAX_POLE_RELATIVE_STD, MAX_GAIN_STD), else the fit is refused naming it.
+    """
+    frac = 0.0 if fraction is None else fraction
+    lower = np.array([0.0 if n.endswith("pole_rad_s") else -np.inf for n in names])
+    x0 = np.maximum(np.asarray(x0, dtype=float), np.where(np.isfinite(lower), 1e-3, -np.inf))
+    sol = optimize.least_squares(lambda x: model(x, frac) - y, x0, bounds=(lower, np.inf), x_scale="jac", method="trf")
+    x = sol.x
+    r = model(x, frac) - y
+    jac = _jacobian(lambda v: model(v, frac), x)
+    cov = covariance(jac, r, names, what)
+    if fraction is not None:
+        h = 0.01
+        d_phi = (model(x, frac + h) - model(x, frac - h)) / (2.0 * h * period)  # ∂r/∂τ [1/s]
+        slope = -np.linalg.lstsq(jac, d_phi, rcond=None)[0]                       # dθ/dτ
+        cov = cov + np.outer(slope, slope) * period**2 / 12.0
+    std = np.sqrt(np.diag(cov))
+    for name, v, sd in zip(names, x, std):
+        pole = name.endswith("pole_rad_s")
+        if (pole and not sd <= MAX_POLE_RELATIVE_STD * abs(v)) or (name.endswith("hf_gain") and not sd <= MAX_GAIN_STD):
+            limit = f"a relative standard error up to {MAX_POLE_RELATIVE_STD:.0%}" if pole else f"a standard error up to {MAX_GAIN_STD}"
+            raise InputError(f"{what}: the data do not determine {name} ({v:.4g} ± {sd:.3g}): it cannot be separated from the other parameters; "
+                             f"allowed: {limit} ({hint})")
+    return x, cov, r
+
+
 def fit_valve(t_s, u, y, *, max_alignment_samples: int = 3, input_name: str = "input", output_name: str = "output") -> Fit:
     """Fit eq. (1), (g s + p)/(s + p), to the held input `u` and output `y` (same unit).
 
@@ -196,18 +253,18 @@ def fit_valve(t_s, u, y, *, max_alignment_samples: int = 3, input_name: str = "i
                 best = (cost, d, frac, p, g)
     _, d, frac, p0, g0 = best
 
-    def residual(x):
-        return cascade_response(u, period, [(np.exp(x[0]), x[1])], (d + frac) * period, x[2]) - y
+    def model(x, _):
+        return cascade_response(u, period, [(x[0], x[1])], (d + frac) * period, x[2])
 
-    x, cov, r = least_squares(residual, [np.log(p0), g0, y[0]], ["valve.pole_rad_s", "valve.hf_gain", "level before the record"], what)
-    p, g = float(np.exp(x[0])), float(x[1])
+    x, cov, r = _output_error_fit(what, model, y, [p0, g0, y[0]], ["valve.pole_rad_s", "valve.hf_gain", "level before the record"],
+                                  period, None, "a step or a multi-sine of the valve command")
+    p, g = float(x[0]), float(x[1])
     _refuse_outside(what, "valve.hf_gain", g, 0.0, 1.0)
-    fit = Fit("valve", [
-        Estimate("valve.pole_rad_s", p, p * float(np.sqrt(cov[0, 0])), "rad/s", "eq. (1) pole"),
+    return Fit("valve", [
+        Estimate("valve.pole_rad_s", p, float(np.sqrt(cov[0, 0])), "rad/s", "eq. (1) pole"),
         Estimate("valve.hf_gain", g, float(np.sqrt(cov[1, 1])), "1", "eq. (1) high-frequency gain"),
     ], t, y, y + r, "pressure [kPa]", display_scale=1e-3, notes=[f"input leads output by {d} sample(s){' plus the instant between a sample and the input change recorded with it' if frac else ''}; "
                                                      f"sample period {period * 1e3:.4g} ms"])
-    return fit
 
 
 #: longest delay searched by default [s]: a 100 m line at 340 m/s is 0.3 s
@@ -227,12 +284,8 @@ def _refuse_short_delay(what: str, whole: int, period: float):
                          "allowed: a delay of at least one sample period (sample faster, or fit --component valve, which has no delay)")
 
 
-def _gain_phi_variance(refit, gain_index: list[int], period: float) -> np.ndarray:
-    """(∂θ/∂φ)² T²/12 for the parameters at `gain_index`, by refitting at φ = T/2 ± T/4."""
-    hi = refit(0.75)
-    lo = refit(0.25)
-    slope = (hi - lo) / (0.5 * period)
-    return np.array([slope[i] ** 2 * period**2 / 12.0 for i in gain_index])
+def _delay_estimate(m: int, period: float) -> Estimate:
+    return Estimate("line.delay_s", (m + 0.5) * period, period / np.sqrt(12.0), "s", f"eq. (5) delay: within ({m}, {m + 1}] sample periods")
 
 
 def fit_line(t_s, u, y, *, max_delay_s: float | None = None, input_name: str = "input", output_name: str = "output") -> Fit:
@@ -247,21 +300,39 @@ def fit_line(t_s, u, y, *, max_delay_s: float | None = None, input_name: str = "
     (cost, p0, g0), m = _best_delay(u, y, period, _delay_grid(t, period, max_delay_s), p_lo, p_hi)
     _refuse_short_delay(what, m, period)
 
-    def solve(frac, x0):
-        def residual(x):
-            return cascade_response(u, period, [(np.exp(x[0]), x[1])], (m + frac) * period, x[2]) - y
-        return least_squares(residual, x0, ["line.pole_rad_s", "line.hf_gain", "level before the record"], what)
+    def model(x, frac):
+        return cascade_response(u, period, [(x[0], x[1])], (m + frac) * period, x[2])
 
-    x, cov, r = solve(0.5, [np.log(p0), g0, y[0]])
-    phi_var = _gain_phi_variance(lambda f: solve(f, x)[0], [1], period)
-    p, g = float(np.exp(x[0])), float(x[1])
+    x, cov, r = _output_error_fit(what, model, y, [p0, g0, y[0]], ["line.pole_rad_s", "line.hf_gain", "level before the record"],
+                                  period, 0.5, "a step or a multi-sine of the line-inlet pressure")
+    p, g = float(x[0]), float(x[1])
     _refuse_outside(what, "line.hf_gain", g, 0.0, 1.0)
-    tau = (m + 0.5) * period
     return Fit("line", [
-        Estimate("line.pole_rad_s", p, p * float(np.sqrt(cov[0, 0])), "rad/s", "eq. (5) pole"),
-        Estimate("line.hf_gain", g, float(np.sqrt(cov[1, 1] + phi_var[0])), "1", "eq. (5) high-frequency gain"),
-        Estimate("line.delay_s", tau, period / np.sqrt(12.0), "s", f"eq. (5) delay: within ({m}, {m + 1}] sample periods"),
+        Estimate("line.pole_rad_s", p, float(np.sqrt(cov[0, 0])), "rad/s", "eq. (5) pole"),
+        Estimate("line.hf_gain", g, float(np.sqrt(cov[1, 1])), "1", "eq. (5) high-frequency gain"),
+        _delay_estimate(m, period),
     ], t, y, y + r, "pressure [kPa]", display_scale=1e-3, notes=[f"sample period {period * 1e3:.4g} ms; the delay is known to one sample interval"])
+
+
+def _refuse_two_splits(what: str, x: np.ndarray, std: np.ndarray):
+    """Refuse a valve+line fit whose chain the data cannot split.
+
+    With the poles assigned (the faster to the valve), the chain's numerator
+    (g_v s + p_v)(g_l s + p_l) has two zeros, p_v/g_v and p_l/g_l, and nothing
+    in input/output data says which belongs to which lag: g_v' = p_v/z_l,
+    g_l' = p_l/z_v gives exactly the same response.  If that other split is
+    physical too (both gains in [0, 1]) and differs from the fitted one by more
+    than the errors, two rigs fit equally: refuse, naming both."""
+    pv, gv, pl, gl = (float(v) for v in x[:4])
+    if gv <= 0.0 or gl <= 0.0:
+        return
+    zv, zl = pv / gv, pl / gl
+    gv2, gl2 = pv / zl, pl / zv
+    if 0.0 <= gv2 <= 1.0 and 0.0 <= gl2 <= 1.0 and abs(gv2 - gv) > 3.0 * std[1]:
+        raise InputError(f"{what}: two valve/line splits fit these data exactly (the chain's zeros {zv:.3g} and {zl:.3g} rad/s can go to either lag): "
+                         f"valve.hf_gain {gv:.3g} with line.hf_gain {gl:.3g}, or {gv2:.3g} with {gl2:.3g}; "
+                         "allowed: a known valve (--valve-pole-rad-s, --valve-hf-gain, from a valve fit of the valve outlet pressure), "
+                         "or --component line on the valve outlet and chamber pressures")
 
 
 def fit_valve_line(t_s, u, y, *, max_delay_s: float | None = None, valve: tuple[float, float] | None = None,
@@ -271,75 +342,62 @@ def fit_valve_line(t_s, u, y, *, max_delay_s: float | None = None, valve: tuple[
     The two lead-lags commute, so input/output data cannot tell which is the
     valve: without `valve` = (pole [rad/s], hf gain) known from a valve fit,
     the faster pole is taken as the valve's (as in the paper, 50 against 32
-    rad/s).  With `valve` given, only the line's parameters are fitted.
+    rad/s).  With `valve` given, only the line's parameters are fitted.  Data
+    that cannot split the response between the two lags (one step) are
+    refused, naming the parameter they leave undetermined, and so is a chain
+    whose two zeros can be assigned either way (`_refuse_two_splits`).
     """
     what = "valve+line fit"
     t, u, y, period = _check(t_s, u, y, what, input_name, output_name)
     p_lo, p_hi = _pole_bounds(t, period)
     grid = _delay_grid(t, period, max_delay_s)
     (_, p_one, g_one), m_one = _best_delay(u, y, period, grid, p_lo, p_hi)
-    names = ["valve.pole_rad_s", "valve.hf_gain", "line.pole_rad_s", "line.hf_gain"]
+    names = ["valve.pole_rad_s", "valve.hf_gain", "line.pole_rad_s", "line.hf_gain", "level before the record"]
+    if valve is not None:
+        names = names[2:]
 
-    names.append("level before the record")
-
-    def model(x, m, frac):
-        if valve is None:
-            stages = [(np.exp(x[0]), x[1]), (np.exp(x[2]), x[3])]
-        else:
-            stages = [valve, (np.exp(x[0]), x[1])]
-        return cascade_response(u, period, stages, (m + frac) * period, x[-1])
-
-    def solve(m, frac, x0):
-        return least_squares(lambda x: model(x, m, frac) - y, x0, names if valve is None else names[2:], what)
+    def model_at(m):
+        def model(x, frac):
+            stages = [(x[0], x[1]), (x[2], x[3])] if valve is None else [valve, (x[0], x[1])]
+            return cascade_response(u, period, stages, (m + frac) * period, x[-1])
+        return model
 
     if valve is None:
-        starts = [[np.log(k * p_one), 0.8, np.log(p_one), min(max(g_one / 0.8, 0.05), 0.95), y[0]] for k in (2.0, 4.0)]
+        starts = [[k * p_one, 0.8, p_one, min(max(g_one / 0.8, 0.05), 0.95), y[0]] for k in (2.0, 4.0)]
     else:
-        starts = [[np.log(p_one), min(max(g_one / max(valve[1], 1e-3), 0.05), 0.95), y[0]]]
+        starts = [[p_one, min(max(g_one / max(valve[1], 1e-3), 0.05), 0.95), y[0]]]
+    lower = np.array([0.0 if n.endswith("pole_rad_s") else -np.inf for n in names])
     best = None
     # the lumped delay of a one-lag fit sits later than the true one: search around it, earlier first
     for m in range(max(m_one - 4, 0), m_one + 2):
+        model = model_at(m)
         for x0 in starts:
-            try:
-                x, cov, r = solve(m, 0.5, x0)
-            except InputError:
-                continue
-            c = float(r @ r)
-            if best is None or c < best[0]:
-                best = (c, m, x, cov, r)
-    if best is None:
-        raise InputError(f"{what}: singular design at every delay: the data cannot separate the valve from the line; "
-                         "allowed: a richer excitation, or a known valve (--valve-pole-rad-s, --valve-hf-gain)")
-    _, m, x, cov, r = best
+            sol = optimize.least_squares(lambda x: model(x, 0.5) - y, x0, bounds=(lower, np.inf), x_scale="jac", method="trf")
+            c = 2.0 * float(sol.cost)
+            if np.all(np.isfinite(sol.x)) and (best is None or c < best[0]):
+                best = (c, m, sol.x)
+    _, m, x = best
     _refuse_short_delay(what, m, period)
     if valve is None and x[0] < x[2]:
-        # the faster lag is the valve's (documented convention)
-        x = np.array([x[2], x[3], x[0], x[1], x[4]])
-        cov = cov[np.ix_([2, 3, 0, 1, 4], [2, 3, 0, 1, 4])]
-    gains = [1, 3] if valve is None else [1]
-    try:
-        phi_var = _gain_phi_variance(lambda f: _aligned(solve(m, f, x)[0], valve), gains, period)
-    except InputError:
-        phi_var = np.zeros(len(gains))
+        x = np.array([x[2], x[3], x[0], x[1], x[4]])  # the faster lag is the valve's (documented convention)
+    hint = ("a step cannot split the chain between valve and line, nor can any input when its two zeros p/g nearly coincide: "
+            "give a known valve (--valve-pole-rad-s, --valve-hf-gain, from a valve fit)") if valve is None else "a step or a multi-sine"
+    x, cov, r = _output_error_fit(what, model_at(m), y, x, names, period, 0.5, hint)
+    if valve is None:
+        _refuse_two_splits(what, x, np.sqrt(np.diag(cov)))
     est = []
     if valve is None:
         _refuse_outside(what, "valve.hf_gain", float(x[1]), 0.0, 1.0)
-        est += [Estimate("valve.pole_rad_s", float(np.exp(x[0])), float(np.exp(x[0]) * np.sqrt(cov[0, 0])), "rad/s", "eq. (1) pole (the faster lag)"),
-                Estimate("valve.hf_gain", float(x[1]), float(np.sqrt(cov[1, 1] + phi_var[0])), "1", "eq. (1) high-frequency gain")]
-        xl, cl, vl = x[2:4], cov[2:4, 2:4], phi_var[1]
+        est += [Estimate("valve.pole_rad_s", float(x[0]), float(np.sqrt(cov[0, 0])), "rad/s", "eq. (1) pole (the faster lag)"),
+                Estimate("valve.hf_gain", float(x[1]), float(np.sqrt(cov[1, 1])), "1", "eq. (1) high-frequency gain")]
+        xl, sl = x[2:4], np.sqrt(np.diag(cov))[2:4]
     else:
-        xl, cl, vl = x, cov, phi_var[0]
+        xl, sl = x[:2], np.sqrt(np.diag(cov))[:2]
     _refuse_outside(what, "line.hf_gain", float(xl[1]), 0.0, 1.0)
-    est += [Estimate("line.pole_rad_s", float(np.exp(xl[0])), float(np.exp(xl[0]) * np.sqrt(cl[0, 0])), "rad/s", "eq. (5) pole"),
-            Estimate("line.hf_gain", float(xl[1]), float(np.sqrt(cl[1, 1] + vl)), "1", "eq. (5) high-frequency gain"),
-            Estimate("line.delay_s", (m + 0.5) * period, period / np.sqrt(12.0), "s", f"eq. (5) delay: within ({m}, {m + 1}] sample periods")]
+    est += [Estimate("line.pole_rad_s", float(xl[0]), float(sl[0]), "rad/s", "eq. (5) pole"),
+            Estimate("line.hf_gain", float(xl[1]), float(sl[1]), "1", "eq. (5) high-frequency gain"),
+            _delay_estimate(m, period)]
     notes = [f"sample period {period * 1e3:.4g} ms; the delay is known to one sample interval"]
     if valve is not None:
         notes.append(f"valve held at pole {valve[0]:.4g} rad/s, hf gain {valve[1]:.4g} (given)")
     return Fit("valve+line", est, t, y, y + r, "pressure [kPa]", display_scale=1e-3, notes=notes)
-
-
-def _aligned(x: np.ndarray, valve) -> np.ndarray:
-    if valve is None and x[0] < x[2]:
-        return np.array([x[2], x[3], x[0], x[1], x[4]])
-    return x
