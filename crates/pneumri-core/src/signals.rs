@@ -38,7 +38,7 @@ pub const P2: Signal = s("p2", "Pa", "chamber2/pressure", "chamber 2 pressure, g
 pub const FRICTION: Signal = s("friction", "N", "piston/friction", "friction force on the piston (simulated plants)");
 /// Valve outlet pressures as read from the valves' actual-pressure monitors (the
 /// supervisor's motion watch; NaN where not wired). Read by the backends, not
-/// part of a simulated `Sample`.
+/// part of a simulated `Sample`; in the loop's tick record.
 pub const VALVE1_PRESSURE: Signal = s("valve1_pressure", "Pa", "valve1/pressure", "valve 1 outlet pressure as read, gauge");
 pub const VALVE2_PRESSURE: Signal = s("valve2_pressure", "Pa", "valve2/pressure", "valve 2 outlet pressure as read, gauge");
 pub const FORCE_EXTERNAL: Signal = s("force_external", "N", "", "external force on the piston");
@@ -62,7 +62,8 @@ pub const READ_STATUS: Signal = s("read_status", "0 ok, 1 no data, 2 error", "",
 pub const SUPERVISOR: Signal = s("supervisor", "ok | safe_hold | vented", "", "supervisor state");
 
 /// The real-time loop's own fields of a tick, besides the sample's signals, in log order.
-pub const LOOP_SIGNALS: [Signal; 9] = [TICK, PERIOD, WORK, LATENCY, ENCODER_COUNTS, FORCE_VOLTS, OVERRUNS, READ_STATUS, SUPERVISOR];
+pub const LOOP_SIGNALS: [Signal; 11] =
+    [TICK, PERIOD, WORK, LATENCY, ENCODER_COUNTS, FORCE_VOLTS, OVERRUNS, READ_STATUS, SUPERVISOR, VALVE1_PRESSURE, VALVE2_PRESSURE];
 
 const fn pairs<const N: usize>(signals: [Signal; N]) -> [(&'static str, &'static str); N] {
     let mut out = [("", ""); N];
@@ -75,7 +76,7 @@ const fn pairs<const N: usize>(signals: [Signal; N]) -> [(&'static str, &'static
 }
 
 const SAMPLE_PAIRS: [(&str, &str); 17] = pairs(SAMPLE_SIGNALS);
-const LOOP_PAIRS: [(&str, &str); 9] = pairs(LOOP_SIGNALS);
+const LOOP_PAIRS: [(&str, &str); 11] = pairs(LOOP_SIGNALS);
 
 /// (name, SI unit) of `Sample`'s signals, in field order. Traces, logs and plots share these names.
 pub const SIGNALS: &[(&str, &str)] = &SAMPLE_PAIRS;
@@ -97,8 +98,9 @@ pub const STATE_CHANNELS: [&str; 9] = [
 ];
 
 /// Signals the backends read that are neither in a simulated `Sample` nor in the
-/// loop's tick record (the supervisor uses them; not logged yet).
-pub const HARDWARE_SIGNALS: [Signal; 2] = [VALVE1_PRESSURE, VALVE2_PRESSURE];
+/// loop's tick record (none now: the valve outlet pressures are logged, for
+/// identification).
+pub const HARDWARE_SIGNALS: [Signal; 0] = [];
 
 /// The hardware command channels a backend writes, in `Commands` order.
 pub const COMMAND_CHANNELS: [&str; 4] = [VALVE1_COMMAND.channel, VALVE2_COMMAND.channel, VALVE1_VOLTS.channel, VALVE2_VOLTS.channel];

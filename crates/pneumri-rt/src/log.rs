@@ -54,6 +54,8 @@ pub struct TickRecord {
     pub read_status: u8,
     /// 0 ok, 1 safe_hold, 2 vented
     pub supervisor: u8,
+    /// `valve1/pressure`, `valve2/pressure`: valve outlet pressures as read, gauge [Pa] (NaN: not measured)
+    pub valve_pressure_pa: [f64; 2],
 }
 
 /// The end-of-run summary.
@@ -208,7 +210,14 @@ fn tick_json(r: &TickRecord, out: &mut String) {
         _ => "vented",
     };
     let _ = write!(out, "{{\"tick\":{},", r.tick);
-    let timing = [("period", r.period_s), ("work", r.work_s), ("latency", r.latency_s), ("force_volts", r.force_volts)];
+    let timing = [
+        ("period", r.period_s),
+        ("work", r.work_s),
+        ("latency", r.latency_s),
+        ("force_volts", r.force_volts),
+        ("valve1_pressure", r.valve_pressure_pa[0]),
+        ("valve2_pressure", r.valve_pressure_pa[1]),
+    ];
     let signals = SIGNALS.iter().map(|(name, _)| *name).zip(r.sample.values());
     for (k, v) in timing.into_iter().chain(signals) {
         let _ = write!(out, "\"{k}\":");

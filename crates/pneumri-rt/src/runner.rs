@@ -450,6 +450,7 @@ fn run_loop(
                 Status::Error(_) => 2,
             },
             supervisor: state.code(),
+            valve_pressure_pa: readings.valve_pressure_pa,
         };
         if tx.push(LogItem::Tick(rec)).is_err() {
             end.dropped_records += 1;

@@ -21,6 +21,14 @@ def register(sub) -> None:
     f.add_argument("--valve-pole-rad-s", type=float, default=None, help="valve+line: the valve's pole, known from a valve fit (with --valve-hf-gain)")
     f.add_argument("--valve-hf-gain", type=float, default=None, help="valve+line: the valve's high-frequency gain, known from a valve fit")
     f.set_defaults(func=cmd_fit)
+    r = isub.add_parser("run", help="run the identification experiments on a rig (supervised, logged), fit them and write a complete rig file")
+    r.add_argument("--rig", required=True, help="start rig: built-in name or rig TOML file (geometry, soft limits, first guesses)")
+    r.add_argument("--backend", required=True, choices=["virtual", "comedi"], help="virtual: a virtual rig (self-started from --rig, or --address); comedi: the card")
+    r.add_argument("--address", help="virtual backend: a running `pneumri virtual-rig` at HOST:PORT (its parameters may differ from --rig)")
+    r.add_argument("--experiments", default="valve,line,friction,mass", help="comma-separated: valve, line, friction, mass (default: all)")
+    r.add_argument("--lockstep", action="store_true", help="virtual backend: simulated clock (faster than real time; with --address the rig must be `pneumri virtual-rig --lockstep`)")
+    r.add_argument("--out", required=True, help="output directory: rig.toml, report.md, one figure per experiment, logs/ (must not hold other output)")
+    r.set_defaults(func=cmd_run)
     p.set_defaults(func=lambda args: _no_subcommand(p))
 
 
@@ -66,3 +74,45 @@ def cmd_fit(args) -> int:
         print(f"{e.key:34s} {e.value:12.6g} ± {e.std:.3g} {e.unit}")
     print(f"-> {args.out}")
     return 0
+
+
+def cmd_run(args) -> int:
+    import tempfile
+
+    from pneumri._output import atomic_output_dir, check_output_dir
+    from pneumri.errors import InputError
+    from pneumri.identify.report import plot_fit
+    from pneumri.identify.run import identified_report, identified_rig_toml, identify_run, parse_experiments
+    from pneumri.rig import load_rig
+
+    experiments = parse_experiments(args.experiments)
+    if args.address is not None and args.backend != "virtual":
+        raise InputError(f"--address: given with --backend {args.backend}; allowed: only with --backend virtual")
+    rig = load_rig(args.rig)
+    check_output_dir(args.out)
+    with tempfile.TemporaryDirectory(prefix="pneumri-identify-") as tmp:
+        logs = Path(tmp)
+        fits, _, sources = identify_run(rig, experiments, backend=args.backend, address=args.address, logs_dir=logs, lockstep=args.lockstep)
+        figures = {name: f"{name}.png" for name in fits}
+        rig_text = identified_rig_toml(rig, fits, sources)
+        load_rig_text_check(rig_text)
+        with atomic_output_dir(args.out) as out:
+            (out / "rig.toml").write_text(rig_text)
+            (out / "report.md").write_text(identified_report(rig, fits, sources, figures))
+            for name, fit in fits.items():
+                plot_fit(fit, out / figures[name])
+            (out / "logs").mkdir()
+            for log in sorted(logs.glob("*.mcap")):
+                (out / "logs" / log.name).write_bytes(log.read_bytes())
+    for fit in fits.values():
+        for e in fit.estimates:
+            print(f"{e.key:34s} {e.value:12.6g} ± {e.std:.3g} {e.unit}")
+    print(f"-> {args.out}")
+    return 0
+
+
+def load_rig_text_check(text: str) -> None:
+    """The written rig file must load as every command loads it."""
+    from pneumri import _core
+
+    _core.Rig(text, [])

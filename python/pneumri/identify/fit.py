@@ -33,7 +33,8 @@ def fit_frames(frames, component: str, *, rig=None, max_delay_s: float | None = 
             if component == "valve":
                 fits.append(pressure.fit_valve(t, u, y, **names))
             elif component == "line":
-                fits.append(pressure.fit_line(t, u, y, max_delay_s=max_delay_s, **names))
+                # the valve outlet pressure is measured (sampled), not held as a command is
+                fits.append(pressure.fit_line(t, u, y, max_delay_s=max_delay_s, input_held=not ucol.startswith("valve1_pressure"), **names))
             else:
                 fits.append(pressure.fit_valve_line(t, u, y, max_delay_s=max_delay_s, valve=valve, **names))
         return combine(fits)

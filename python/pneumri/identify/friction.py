@@ -49,6 +49,9 @@ ONSET_COUNTS = 30
 #: largest relative standard error of a reported friction or mass value: above it
 #: the 2-SE interval reaches zero, and the data do not determine the value
 MAX_RELATIVE_STD = 0.5
+#: a viscous coefficient with a larger relative error is accepted when the force
+#: it adds at the fastest speed of the steps is known to this share of the Coulomb level
+VISCOUS_FORCE_TOLERANCE = 0.1
 #: margin to the end stops within which step data are not fitted [m]
 STOP_MARGIN_M = 2e-3
 
@@ -332,9 +335,17 @@ def fit_friction(runs: list[MotionRun], *, count_m: float, stroke_m: float, need
         for name, v, var in zip(names, vals, np.diag(cov_log)):
             unit = {"piston.mass_kg": "kg", "friction.viscous_n_s_per_m": "N s/m", "friction.stribeck_velocity_m_s": "m/s"}.get(name, "N")
             estimates.append(Estimate(name, float(v), float(v * np.sqrt(var)), unit, "force steps, output-error fit of the positions"))
+        # the fastest speed the steps reached: where the viscous term is largest
+        v_max = max(float(np.max(np.abs(np.diff(r.position_m[: w + 1]) / np.diff(r.t_s[: w + 1])))) for r, w in zip(steps, windows))
         for name, v, var in zip(names, vals, np.diag(cov_log)):
             if not (np.isfinite(v) and v > 0):
                 raise InputError(f"{need} fit: the fitted {name} is {v:.4g}; allowed: a positive value (the steps do not support the fit)")
+            if name == "friction.viscous_n_s_per_m" and v * np.sqrt(var) * v_max <= VISCOUS_FORCE_TOLERANCE * vals[1]:
+                # a small viscous term: its coefficient may be loose while the force it adds at
+                # every speed reached is known to a tenth of the Coulomb level -- what the model needs
+                notes.append(f"friction.viscous_n_s_per_m: its force at the fastest speed reached ({v_max:.3g} m/s) is "
+                             f"{v * v_max:.3g} ± {v * np.sqrt(var) * v_max:.3g} N")
+                continue
             if not np.sqrt(var) < MAX_RELATIVE_STD:
                 raise InputError(f"{need} fit: the force steps do not determine {name} ({v:.3g} ± {v * np.sqrt(var):.3g}); "
                                  "allowed: steps at several force levels in both directions, from just above breakaway to well above it")

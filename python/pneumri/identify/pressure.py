@@ -284,13 +284,22 @@ def _refuse_short_delay(what: str, whole: int, period: float):
                          "allowed: a delay of at least one sample period (sample faster, or fit --component valve, which has no delay)")
 
 
-def _delay_estimate(m: int, period: float) -> Estimate:
-    return Estimate("line.delay_s", (m + 0.5) * period, period / np.sqrt(12.0), "s", f"eq. (5) delay: within ({m}, {m + 1}] sample periods")
+def _delay_estimate(m: int, period: float, input_held: bool = True) -> Estimate:
+    if input_held:
+        return Estimate("line.delay_s", (m + 0.5) * period, period / np.sqrt(12.0), "s", f"eq. (5) delay: within ({m}, {m + 1}] sample periods")
+    # a sampled continuous input held between its samples lags the signal by half a sample on average
+    return Estimate("line.delay_s", (m + 1.0) * period, period / np.sqrt(12.0), "s",
+                    f"eq. (5) delay: within ({m + 0.5}, {m + 1.5}] sample periods (a measured, not held, input)")
 
 
-def fit_line(t_s, u, y, *, max_delay_s: float | None = None, input_name: str = "input", output_name: str = "output") -> Fit:
+def fit_line(t_s, u, y, *, max_delay_s: float | None = None, input_name: str = "input", output_name: str = "output",
+             input_held: bool = True) -> Fit:
     """Fit eq. (5), (g s + p)/(s + p) e^(−τ s), to the held line-inlet pressure
     `u` and the chamber-end pressure `y` (same unit).
+
+    `input_held` False: `u` is a measured continuous pressure (the valve
+    outlet), sampled rather than held; the held model then sees it half a
+    sample late on average, and the delay is reported half a sample longer.
 
     Returns a `Fit` with ``line.pole_rad_s``, ``line.hf_gain``, ``line.delay_s``.
     """
@@ -310,7 +319,7 @@ def fit_line(t_s, u, y, *, max_delay_s: float | None = None, input_name: str = "
     return Fit("line", [
         Estimate("line.pole_rad_s", p, float(np.sqrt(cov[0, 0])), "rad/s", "eq. (5) pole"),
         Estimate("line.hf_gain", g, float(np.sqrt(cov[1, 1])), "1", "eq. (5) high-frequency gain"),
-        _delay_estimate(m, period),
+        _delay_estimate(m, period, input_held),
     ], t, y, y + r, "pressure [kPa]", display_scale=1e-3, notes=[f"sample period {period * 1e3:.4g} ms; the delay is known to one sample interval"])
 
 

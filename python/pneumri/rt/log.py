@@ -28,6 +28,8 @@ RT_COLUMNS: tuple[tuple[str, str, float], ...] = (
     ("overruns", "overruns", 1.0),
     ("read_status", "read_status", 1.0),
     ("supervisor", "supervisor", 1.0),
+    ("valve1_pressure", "valve1_pressure_kpa", 1e-3),
+    ("valve2_pressure", "valve2_pressure_kpa", 1e-3),
 )
 
 

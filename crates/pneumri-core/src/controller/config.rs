@@ -132,6 +132,7 @@ pub enum LawParams {
     Smc3(Smc3Params),
     Pid(PidParams),
     Precision(PrecisionParams),
+    Experiment(ExperimentParams),
 }
 
 /// A controller description, as in a controller TOML file (`kind = "smc1"`,
@@ -162,7 +163,7 @@ impl ControllerConfig {
         for (k, v) in overrides {
             crate::rig::apply_override(&mut table, k, v)?;
         }
-        let kinds = "one of \"smc1\", \"smc2\", \"smc3\", \"pid\", \"precision\"";
+        let kinds = "one of \"smc1\", \"smc2\", \"smc3\", \"pid\", \"precision\", \"experiment\"";
         let kind = match table.remove("kind") {
             Some(toml::Value::String(s)) => s,
             Some(other) => return Err(Error::input("kind", other, kinds)),
@@ -177,6 +178,7 @@ impl ControllerConfig {
             "smc3" => LawParams::Smc3(deserialize_table(own, "controller")?),
             "pid" => LawParams::Pid(deserialize_table(own, "controller")?),
             "precision" => LawParams::Precision(deserialize_table(own, "controller")?),
+            "experiment" => LawParams::Experiment(deserialize_table(own, "controller")?),
             other => return Err(Error::input("kind", format!("\"{other}\""), kinds)),
         };
         let cfg = ControllerConfig { law, estimator: deserialize_table(shared, "controller")? };
@@ -197,6 +199,7 @@ impl ControllerConfig {
             LawParams::Smc3(_) => "smc3",
             LawParams::Pid(_) => "pid",
             LawParams::Precision(_) => "precision",
+            LawParams::Experiment(_) => "experiment",
         }
     }
 
@@ -237,6 +240,7 @@ impl ControllerConfig {
                 check_span("output_limit_pa", p.output_limit_pa, MAX_COMMAND_PA)?;
             }
             LawParams::Precision(p) => p.validate()?,
+            LawParams::Experiment(p) => p.validate()?,
         }
         self.estimator.validate()
     }
@@ -249,6 +253,7 @@ impl ControllerConfig {
             LawParams::Smc3(p) => toml::Table::try_from(p),
             LawParams::Pid(p) => toml::Table::try_from(p),
             LawParams::Precision(p) => toml::Table::try_from(p),
+            LawParams::Experiment(p) => toml::Table::try_from(p),
         }
         .expect("controller parameters serialize");
         table.extend(toml::Table::try_from(self.estimator).expect("estimator parameters serialize"));
@@ -266,6 +271,7 @@ impl ControllerConfig {
             LawParams::Smc3(p) => Box::new(LawController::new(p, e, k)),
             LawParams::Pid(p) => Box::new(LawController::new(Pid::new(p), e, k)),
             LawParams::Precision(p) => Box::new(PrecisionController::new(p, e, rig)),
+            LawParams::Experiment(p) => Box::new(ExperimentController::new(p, rig)),
         }
     }
 }

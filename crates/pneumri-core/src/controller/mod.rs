@@ -118,12 +118,14 @@ impl PlantKnowledge {
 
 mod config;
 mod estimator;
+mod experiments;
 mod laws;
 mod observer;
 mod precision;
 
 pub use config::*;
 pub use estimator::*;
+pub use experiments::*;
 pub use laws::*;
 pub use observer::*;
 pub use precision::*;

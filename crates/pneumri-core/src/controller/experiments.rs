@@ -1,0 +1,358 @@
+//! Identification experiments as controllers (`kind = "experiment"`), so that
+//! the same code runs in `simulate`, on the virtual rig and on the card, under
+//! the supervisor like any run (docs/identify.md, "Experiments").
+//!
+//! Every experiment first holds the slider at the profile's setpoint with the
+//! built-in `precision` controller for `position_s` (the point along the
+//! stroke where it is done), then applies its open-loop command from
+//! t_e = t − `position_s`. The command is written as a net pneumatic force:
+//! P1 = Pn + u, P2 = Pn − u gives F = P1 A1 − P2 A2 = (A1 + A2) u + Pn A_r, so
+//! u = (F − Pn A_r)/(A1 + A2); F = 0 is the balance command.
+//!
+//! - `pressure`: the slider is pressed against the retracted end stop (where
+//!   the soft limit's minimum is) with at least `press_n`, and the valve
+//!   commands carry a multi-sine (`signal = "multisine"`: Schroeder phases,
+//!   0.3 to 25 Hz, each sine `amplitude_pa`/7, so that `amplitude_pa` is its
+//!   largest excursion) or a square wave of ±`amplitude_pa`/2
+//!   (`signal = "steps"`, half period `step_hold_s`): the valve outlet and the
+//!   chamber pressures respond while the slider stays put (the line experiment
+//!   of the issue: the slider held at an end stop).
+//! - `force_ramp`: the net force rises at `rate_n_s` (its sign is the direction)
+//!   until the slider has moved `travel_m`, then returns to balance (a
+//!   breakaway ramp at the point of the friction map).
+//! - `force_step`: a net force `force_n` until the slider has moved `travel_m`
+//!   (for a time t_p), then the opposite force for t_p (|F| − F_c)/(|F| + F_c)
+//!   with F_c = `brake_friction_n`, the time that takes the momentum the push
+//!   gave (the impulse balance; both go through the same valve and line lags),
+//!   ended early if the slider reverses, then balance (the mass and eq. (9)
+//!   from one step, the slider stopped well inside the stroke).
+
+use std::f64::consts::PI;
+
+use super::*;
+
+/// Which open-loop excitation follows the positioning.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ExperimentKind {
+    Pressure,
+    ForceRamp,
+    ForceStep,
+}
+
+/// The pressure experiment's excitation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PressureSignal {
+    Multisine,
+    Steps,
+}
+
+/// The multi-sine's frequencies [Hz]: about an octave apart from well below
+/// the line's pole (32 rad/s = 5 Hz) to past the valve's (50 rad/s = 8 Hz) and
+/// to a quarter wave of the 26.5 ms delay (9.4 Hz) and beyond, below the
+/// 500 Hz loop's Nyquist rate by a factor of ten.
+pub const MULTISINE_HZ: [f64; 7] = [0.3, 0.7, 1.5, 3.1, 6.3, 12.7, 25.0];
+
+/// `kind = "experiment"`: one identification experiment.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExperimentParams {
+    /// what is done after the positioning
+    pub experiment: ExperimentKind,
+    /// time the `precision` controller gets to bring the slider to the setpoint [s]
+    #[serde(default = "position_default")]
+    pub position_s: f64,
+    /// pressure: the excitation
+    #[serde(default = "signal_default")]
+    pub signal: PressureSignal,
+    /// pressure: largest excursion of the multi-sine / full height of the steps on u [Pa]
+    #[serde(default = "amplitude_default")]
+    pub amplitude_pa: f64,
+    /// pressure: least net force pressing the slider on the retracted stop [N]
+    #[serde(default = "press_default")]
+    pub press_n: f64,
+    /// pressure, steps: time at each level [s]
+    #[serde(default = "step_hold_default")]
+    pub step_hold_s: f64,
+    /// force_ramp: rate of the net force, its sign the direction [N/s]
+    #[serde(default)]
+    pub rate_n_s: f64,
+    /// force_step: the net force, its sign the direction [N]
+    #[serde(default)]
+    pub force_n: f64,
+    /// force_ramp, force_step: travel after which the push ends [m]
+    #[serde(default = "travel_default")]
+    pub travel_m: f64,
+    /// force_step: the sliding friction assumed for the braking time [N]
+    #[serde(default)]
+    pub brake_friction_n: f64,
+}
+
+fn position_default() -> f64 {
+    2.0
+}
+fn signal_default() -> PressureSignal {
+    PressureSignal::Multisine
+}
+fn amplitude_default() -> f64 {
+    20e3
+}
+fn press_default() -> f64 {
+    1.0
+}
+fn step_hold_default() -> f64 {
+    0.5
+}
+fn travel_default() -> f64 {
+    0.5e-3
+}
+
+impl ExperimentParams {
+    /// Checks every parameter, naming the first bad one.
+    pub fn validate(&self) -> Result<()> {
+        check_range("position_s", self.position_s, 0.0, 60.0)?;
+        check_span("amplitude_pa", self.amplitude_pa, MAX_COMMAND_PA)?;
+        check_range("press_n", self.press_n, 0.0, 1e4)?;
+        check_span("step_hold_s", self.step_hold_s, 60.0)?;
+        check_span("travel_m", self.travel_m, MAX_BOUNDARY_LAYER_M)?;
+        check_range("brake_friction_n", self.brake_friction_n, 0.0, 1e4)?;
+        match self.experiment {
+            ExperimentKind::ForceRamp if !(self.rate_n_s.is_finite() && self.rate_n_s != 0.0 && self.rate_n_s.abs() <= 1e4) => {
+                Err(Error::input("rate_n_s", self.rate_n_s, "a finite nonzero number in [-1e4, 1e4] N/s (its sign is the direction)"))
+            }
+            ExperimentKind::ForceStep if !(self.force_n.is_finite() && self.force_n != 0.0 && self.force_n.abs() <= 1e4) => {
+                Err(Error::input("force_n", self.force_n, "a finite nonzero number in [-1e4, 1e4] N (its sign is the direction)"))
+            }
+            _ => Ok(()),
+        }
+    }
+}
+
+/// The experiment's phases after positioning.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Push {
+    On,
+    Braking,
+    Off,
+}
+
+/// An identification experiment on one rig (see the module docs).
+pub struct ExperimentController {
+    pub params: ExperimentParams,
+    plant: PlantKnowledge,
+    positioner: Box<dyn Controller>,
+    /// Schroeder phases and per-sine amplitude of the multi-sine
+    phases: [f64; 7],
+    sine_pa: f64,
+    start_position_m: f64,
+    start_t_s: f64,
+    brake_end_t_s: f64,
+    push: Push,
+    last_position_m: f64,
+    last_move_t_s: f64,
+}
+
+impl ExperimentController {
+    pub fn new(params: ExperimentParams, rig: &Rig) -> Self {
+        let positioner = ControllerConfig::builtin("precision")
+            .expect("precision is built in")
+            .expect("the built-in precision controller is valid")
+            .build(rig);
+        let n = MULTISINE_HZ.len() as f64;
+        let mut phases = [0.0; 7];
+        for (k, p) in phases.iter_mut().enumerate() {
+            *p = -PI * (k as f64) * (k as f64 + 1.0) / n;
+        }
+        ExperimentController {
+            params,
+            plant: PlantKnowledge::from_rig(rig),
+            positioner,
+            phases,
+            // the sines' frequencies are not harmonics of one period: over a long record
+            // their peaks line up, so the amplitude is shared out as the largest excursion
+            sine_pa: params.amplitude_pa / n,
+            start_position_m: f64::NAN,
+            start_t_s: f64::NAN,
+            brake_end_t_s: f64::NAN,
+            push: Push::On,
+            last_position_m: f64::NAN,
+            last_move_t_s: 0.0,
+        }
+    }
+
+    /// u for a net pneumatic force `force_n` [Pa].
+    fn force_command(&self, force_n: f64) -> f64 {
+        (force_n - self.plant.rod_bias_force_n) / self.plant.control_area_m2
+    }
+
+    fn excitation_pa(&self, t_e: f64) -> f64 {
+        let p = &self.params;
+        match p.signal {
+            PressureSignal::Multisine => {
+                MULTISINE_HZ.iter().zip(self.phases.iter()).map(|(f, ph)| (2.0 * PI * f * t_e + ph).sin()).sum::<f64>() * self.sine_pa
+            }
+            PressureSignal::Steps => {
+                if ((t_e / p.step_hold_s).floor() as i64) % 2 == 0 {
+                    0.5 * p.amplitude_pa
+                } else {
+                    -0.5 * p.amplitude_pa
+                }
+            }
+        }
+    }
+}
+
+impl Controller for ExperimentController {
+    fn update(&mut self, m: &Measurement) -> f64 {
+        let p = self.params;
+        if m.t_s < p.position_s {
+            return self.positioner.update(m);
+        }
+        let t_e = m.t_s - p.position_s;
+        if self.start_position_m.is_nan() {
+            self.start_position_m = m.position_m;
+            self.start_t_s = m.t_s;
+            self.last_position_m = m.position_m;
+            self.last_move_t_s = m.t_s;
+        }
+        let step_m = m.position_m - self.last_position_m;
+        if step_m != 0.0 {
+            self.last_move_t_s = m.t_s;
+            self.last_position_m = m.position_m;
+        }
+        let moved = m.position_m - self.start_position_m;
+        match p.experiment {
+            ExperimentKind::Pressure => {
+                // the excitation's largest possible excursion never lifts the slider off the retracted stop
+                let peak_pa = match p.signal {
+                    PressureSignal::Multisine => p.amplitude_pa,
+                    PressureSignal::Steps => 0.5 * p.amplitude_pa,
+                };
+                let margin = p.press_n + self.plant.control_area_m2 * peak_pa;
+                self.force_command(-margin) + self.excitation_pa(t_e)
+            }
+            ExperimentKind::ForceRamp => {
+                if self.push == Push::On && moved.abs() >= p.travel_m {
+                    self.push = Push::Off;
+                }
+                match self.push {
+                    Push::On => self.force_command(p.rate_n_s * t_e),
+                    _ => self.force_command(0.0),
+                }
+            }
+            ExperimentKind::ForceStep => {
+                let direction = p.force_n.signum();
+                if self.push == Push::On && moved * direction >= p.travel_m {
+                    self.push = Push::Braking;
+                    let push_s = m.t_s - self.start_t_s;
+                    let f = p.force_n.abs();
+                    self.brake_end_t_s = m.t_s + push_s * ((f - p.brake_friction_n) / (f + p.brake_friction_n)).max(0.0);
+                }
+                if self.push == Push::Braking && (m.t_s >= self.brake_end_t_s || step_m * direction < 0.0) {
+                    self.push = Push::Off;
+                }
+                match self.push {
+                    Push::On => self.force_command(p.force_n),
+                    Push::Braking => self.force_command(-p.force_n),
+                    Push::Off => self.force_command(0.0),
+                }
+            }
+        }
+    }
+
+    fn reset(&mut self) {
+        self.positioner.reset();
+        self.start_position_m = f64::NAN;
+        self.start_t_s = f64::NAN;
+        self.brake_end_t_s = f64::NAN;
+        self.push = Push::On;
+        self.last_position_m = f64::NAN;
+        self.last_move_t_s = 0.0;
+    }
+
+    fn velocity_estimate(&self) -> f64 {
+        self.positioner.velocity_estimate()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rig() -> Rig {
+        Rig::builtin("desai2011", &[]).unwrap().unwrap()
+    }
+
+    fn experiment(text: &str) -> ExperimentController {
+        let cfg = ControllerConfig::from_toml_str(text, &[]).unwrap();
+        match cfg.law {
+            LawParams::Experiment(p) => ExperimentController::new(p, &rig()),
+            _ => panic!("not an experiment"),
+        }
+    }
+
+    fn at(t_s: f64, position_m: f64) -> Measurement {
+        Measurement { t_s, setpoint_m: 0.0, position_m, external_force_n: f64::NAN }
+    }
+
+    #[test]
+    fn pressure_experiment_keeps_the_net_force_toward_the_retracted_stop() {
+        let r = rig();
+        let mut c = experiment("kind = \"experiment\"\nvelocity_filter_hz = 10.0\nexperiment = \"pressure\"\nposition_s = 0.0\namplitude_pa = 30e3\n");
+        let mut lowest = f64::INFINITY;
+        let mut highest = f64::NEG_INFINITY;
+        for k in 0..5000 {
+            let u = c.update(&at(k as f64 * 2e-3, 0.0));
+            let force = r.control_area_m2() * u + r.rod_bias_force_n();
+            assert!(force <= -1.0 + 1e-9, "net force {force} N lifts the slider off the stop");
+            lowest = lowest.min(u);
+            highest = highest.max(u);
+        }
+        // the excitation's largest excursion is its amplitude, and over 10 s it comes near it
+        assert!((highest - lowest) > 0.6 * 2.0 * 30e3 && (highest - lowest) <= 2.0 * 30e3 + 1e-6, "{lowest} {highest}");
+    }
+
+    #[test]
+    fn ramp_rises_at_its_rate_and_ends_at_its_travel() {
+        let r = rig();
+        let mut c = experiment("kind = \"experiment\"\nvelocity_filter_hz = 10.0\nexperiment = \"force_ramp\"\nposition_s = 0.0\nrate_n_s = -0.5\n");
+        let force = |u: f64| r.control_area_m2() * u + r.rod_bias_force_n();
+        assert!(force(c.update(&at(0.0, 0.05))).abs() < 1e-9);
+        assert!((force(c.update(&at(2.0, 0.05))) + 1.0).abs() < 1e-9);
+        // moved the wrong way does not end it; the travel in either direction does
+        assert!((force(c.update(&at(3.0, 0.05 - 0.6e-3))) - 0.0).abs() < 1e-9);
+        assert!(force(c.update(&at(4.0, 0.05))).abs() < 1e-9);
+    }
+
+    #[test]
+    fn step_pushes_then_brakes_then_balances() {
+        let r = rig();
+        let text = "kind = \"experiment\"\nvelocity_filter_hz = 10.0\nexperiment = \"force_step\"\nposition_s = 0.0\nforce_n = 3.0\ntravel_m = 0.02\nbrake_friction_n = 1.0\n";
+        let mut c = experiment(text);
+        let force = |u: f64| r.control_area_m2() * u + r.rod_bias_force_n();
+        assert!((force(c.update(&at(0.0, 0.01))) - 3.0).abs() < 1e-9);
+        // 20 mm in 0.2 s: braking for 0.2 s (3 − 1)/(3 + 1) = 0.1 s
+        assert!((force(c.update(&at(0.2, 0.031))) + 3.0).abs() < 1e-9);
+        assert!((force(c.update(&at(0.29, 0.035))) + 3.0).abs() < 1e-9);
+        assert!(force(c.update(&at(0.31, 0.036))).abs() < 1e-9);
+        // a reversal ends the braking at once
+        let mut c = experiment(text);
+        c.update(&at(0.0, 0.01));
+        assert!((force(c.update(&at(0.2, 0.031))) + 3.0).abs() < 1e-9);
+        assert!(force(c.update(&at(0.21, 0.0309))).abs() < 1e-9);
+    }
+
+    #[test]
+    fn bad_parameters_are_named() {
+        for (text, field) in [
+            ("experiment = \"force_ramp\"\n", "rate_n_s"),
+            ("experiment = \"force_step\"\nforce_n = nan\n", "force_n"),
+            ("experiment = \"pressure\"\namplitude_pa = -1.0\n", "amplitude_pa"),
+            ("experiment = \"pressure\"\ntravel_m = 0.0\n", "travel_m"),
+        ] {
+            let e = ControllerConfig::from_toml_str(&format!("kind = \"experiment\"\nvelocity_filter_hz = 10.0\n{text}"), &[]).unwrap_err().to_string();
+            assert!(e.contains(field), "{e}");
+        }
+    }
+}

@@ -1,0 +1,320 @@
+"""`pneumri identify run`: the identification experiments as supervised,
+logged runs of the `experiment` controller (crates/pneumri-core
+controller/experiments.rs) on a virtual rig or the card, then the fits and a
+complete rig file.
+
+Order: the pressure experiment (valve and line) first, then the breakaway
+ramps (friction map), then the force steps (mass, eq. 9) sized from the
+breakaway levels just found, with the force computed from the valve commands
+through the valve and line just identified (the position-only case of a rig in
+the scanner room: the chamber pressures are not used).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pneumri.errors import InputError
+
+#: what `--experiments` may name
+EXPERIMENTS = ("valve", "line", "friction", "mass")
+
+#: time the precision controller gets to bring the slider to an experiment's point: this plus the
+#: distance from the start rig's initial position at `POSITION_SPEED_M_S` [s]
+POSITION_S = 1.5
+#: the built-in precision controller approaches at 50 mm/s (controllers/precision.toml); planned slower
+POSITION_SPEED_M_S = 0.04
+#: pressure experiment: length of the excitation [s] (≥ 10 periods of its slowest sine but one, 0.7 Hz)
+PRESSURE_S = 6.0
+#: pressure experiment: the multi-sine's largest excursion on u [Pa] (±7 % of the 275.8 kPa nominal)
+PRESSURE_AMPLITUDE_PA = 20e3
+#: breakaway ramps: rate of the net force [N/s] (2 mN per 2 ms tick: the level is read to a few mN)
+RAMP_RATE_N_S = 1.0
+#: breakaway ramps: the push ends after this travel [m] (40 encoder counts of desai2011)
+RAMP_TRAVEL_M = 0.5e-3
+#: a ramp runs until this many times the start rig's largest breakaway level (a true rig may be stiffer)
+RAMP_HEADROOM = 2.0
+#: a ramp's record starts this long after the positioning (the pressures settle on the ramp) [s]
+RAMP_SETTLE_S = 0.2
+#: distance kept from each soft limit by the ramp points [m]
+POINT_MARGIN_M = 5e-3
+#: force steps: levels as multiples of the identified breakaway at the start (from just above it to well above)
+STEP_LEVELS = (1.2, 1.6, 2.2)
+#: force steps: travel under the push [m]; braking then takes less than that again (F + Fc > F − Fc)
+STEP_TRAVEL_M = 0.03
+#: force steps: start this far from the soft limit they push away from [m]
+STEP_START_M = 0.01
+#: force steps: duration after the positioning [s]
+STEP_S = 1.5
+
+
+@dataclass
+class Experiment:
+    """One supervised run: a name, the `experiment` controller's parameters, the point."""
+
+    group: str
+    name: str
+    params: dict
+    position_m: float
+    position_s: float
+    experiment_s: float
+    records: list = field(default_factory=list)
+
+    @property
+    def duration_s(self) -> float:
+        return self.position_s + self.experiment_s
+
+    def controller_toml(self) -> str:
+        lines = ['kind = "experiment"', "velocity_filter_hz = 10.0", f"position_s = {self.position_s!r}"]
+        for k, v in self.params.items():
+            lines.append(f'{k} = "{v}"' if isinstance(v, str) else f"{k} = {float(v)!r}")
+        return "\n".join(lines) + "\n"
+
+
+def soft_limits(rig) -> tuple[float, float]:
+    """The supervisor's [soft_min_m, soft_max_m] of `rig` (defaults as in the runtime)."""
+    table = rig.to_dict().get("hardware", {}).get("safety", {})
+    lo = float(table.get("soft_min_m", 0.0))
+    hi = table.get("soft_max_m")
+    hi = rig["cylinder.stroke_m"] - 0.002 if hi is None or not math.isfinite(float(hi)) else float(hi)
+    return lo, hi
+
+
+def _static_levels(rig) -> tuple[float, float]:
+    """(smallest, largest) breakaway level of `rig` over its map [N]."""
+    static = rig["friction.coulomb_n"] + rig["friction.stribeck_n"]
+    scale = np.atleast_1d(np.asarray(rig["friction.scale"], dtype=float)) if _has(rig, "friction.scale") else np.ones(1)
+    return static * float(scale.min()), static * float(scale.max())
+
+
+def _has(rig, key: str) -> bool:
+    try:
+        rig[key]
+        return True
+    except (KeyError, InputError):
+        return False
+
+
+def _position_s(rig, x: float) -> float:
+    return round(POSITION_S + abs(x - rig["piston.initial_position_m"]) / POSITION_SPEED_M_S, 3)
+
+
+def pressure_plan(rig) -> list[Experiment]:
+    lo, _ = soft_limits(rig)
+    if lo > 0.0:
+        raise InputError(f"hardware.safety.soft_min_m: got {lo:g} m; the pressure experiment holds the slider on the retracted stop at 0 m, "
+                         "outside the soft limits; allowed: soft_min_m ≤ 0 for --experiments valve,line")
+    return [Experiment("pressure", "pressure multi-sine on the retracted stop",
+                       {"experiment": "pressure", "signal": "multisine", "amplitude_pa": PRESSURE_AMPLITUDE_PA}, 0.0, _position_s(rig, 0.0), PRESSURE_S)]
+
+
+def ramp_points(rig) -> list[float]:
+    """The start rig's friction-map points inside the soft limits (with a margin),
+    the nearest inside points standing for those beyond them."""
+    lo, hi = soft_limits(rig)
+    a, b = lo + POINT_MARGIN_M, hi - POINT_MARGIN_M
+    if b - a < 2 * RAMP_TRAVEL_M:
+        raise InputError(f"hardware.safety: the soft limits [{lo:g}, {hi:g}] m leave no room for a breakaway ramp "
+                         f"({POINT_MARGIN_M * 1e3:g} mm from each); allowed: soft limits at least {2 * POINT_MARGIN_M * 1e3 + 1:g} mm apart")
+    positions = np.atleast_1d(np.asarray(rig["friction.position_m"], dtype=float)) if _has(rig, "friction.position_m") else np.array([a, b])
+    points = sorted({round(float(np.clip(p, a, b)), 6) for p in positions})
+    return points
+
+
+def friction_plan(rig) -> list[Experiment]:
+    top = RAMP_HEADROOM * _static_levels(rig)[1]
+    out = []
+    for x in ramp_points(rig):
+        for sign, word in ((1.0, "forward"), (-1.0, "backward")):
+            out.append(Experiment("friction", f"breakaway ramp at {x * 1e3:.1f} mm, {word}",
+                                  {"experiment": "force_ramp", "rate_n_s": sign * RAMP_RATE_N_S, "travel_m": RAMP_TRAVEL_M},
+                                  x, _position_s(rig, x), top / RAMP_RATE_N_S + 0.5))
+    return out
+
+
+def mass_plan(rig, breakaway_at) -> list[Experiment]:
+    """Force steps from near each soft limit, away from it, at `STEP_LEVELS` times
+    the breakaway level `breakaway_at(x)` [N] at the start point."""
+    lo, hi = soft_limits(rig)
+    need = STEP_START_M + 3.5 * STEP_TRAVEL_M  # push, the delay's run-out (desai2011: 50 %), braking (< the push)
+    if hi - lo < need:
+        raise InputError(f"hardware.safety: the soft limits [{lo:g}, {hi:g}] m leave no room for the force steps "
+                         f"({need * 1e3:g} mm: start {STEP_START_M * 1e3:g} mm in, {STEP_TRAVEL_M * 1e3:g} mm push, braking); "
+                         f"allowed: soft limits at least {need * 1e3:g} mm apart")
+    # the sliding friction for the braking time: Coulomb's share of the breakaway, as in the start rig
+    share = rig["friction.coulomb_n"] / (rig["friction.coulomb_n"] + rig["friction.stribeck_n"])
+    out = []
+    for x0, sign, word in ((lo + STEP_START_M, 1.0, "forward"), (hi - STEP_START_M, -1.0, "backward")):
+        breakaway_n = float(breakaway_at(x0))
+        coulomb = share * breakaway_n
+        for level in STEP_LEVELS:
+            f = sign * level * breakaway_n
+            out.append(Experiment("mass", f"force step {f:+.2f} N from {x0 * 1e3:.1f} mm, {word}",
+                                  {"experiment": "force_step", "force_n": f, "travel_m": STEP_TRAVEL_M, "brake_friction_n": coulomb},
+                                  x0, _position_s(rig, x0), STEP_S))
+    return out
+
+
+def parse_experiments(text: str) -> list[str]:
+    names = [s.strip() for s in text.split(",") if s.strip()]
+    bad = [n for n in names if n not in EXPERIMENTS]
+    if not names or bad:
+        raise InputError(f"--experiments: got {text!r}; allowed: a comma-separated list of {', '.join(EXPERIMENTS)}")
+    return [n for n in EXPERIMENTS if n in names]
+
+
+def _run_one(rig, exp: Experiment, log: Path, backend: str, address: str | None, lockstep: bool):
+    from pneumri import _core
+    from pneumri.controllers import ControllerConfig
+    from pneumri.errors import RigFault
+    from pneumri.identify.data import read_table
+    from pneumri.profiles import Profile
+    from pneumri.rt.cli import run
+
+    ctrl = ControllerConfig(_core.ControllerConfig(exp.controller_toml(), []), "experiment")
+    profile = Profile(_core.Profile.from_steps("identify", exp.position_m, [], float(exp.duration_s)))
+    report = run(rig, ctrl, profile, backend=backend, address=address, log=log, lockstep=lockstep)
+    if report.get("fault"):
+        raise RigFault(f"identify run: {exp.name}: the supervisor stopped the run: {report.get('fault_message', report.get('fault'))} (log: {log.name})")
+    df = read_table(log)
+    return df
+
+
+def _progress(i: int, n: int, exp: Experiment, stream=sys.stderr):
+    print(f"[{i}/{n}] {exp.name} ({exp.duration_s:.1f} s)", file=stream, flush=True)
+
+
+def identify_run(start_rig, experiments: list[str], *, backend: str, address: str | None, logs_dir: Path, lockstep: bool = False,
+                 progress=True):
+    """Runs the experiments and the fits. Returns (fits {experiment: Fit}, values {rig key: value}, sources {experiment: [log names]})."""
+    from pneumri.identify import friction as friction_fit
+    from pneumri.identify import pressure
+    from pneumri.identify.data import motion_record, pressure_record
+    from pneumri.identify.report import combine
+
+    fits: dict[str, object] = {}
+    sources: dict[str, list[str]] = {}
+    plan: list[Experiment] = []
+    # every planned run is checked against the soft limits before the first starts
+    if "valve" in experiments or "line" in experiments:
+        plan += pressure_plan(start_rig)
+    if "friction" in experiments or "mass" in experiments:
+        plan += friction_plan(start_rig)
+    if "mass" in experiments:
+        mass_plan(start_rig, lambda x: _static_levels(start_rig)[1])  # the room check; the levels come after the ramps
+    total = len(plan) + (len(STEP_LEVELS) * 2 if "mass" in experiments else 0)
+    done = 0
+    rig = start_rig
+
+    def run_all(items):
+        nonlocal done
+        for exp in items:
+            done += 1
+            if progress:
+                _progress(done, total, exp)
+            log = logs_dir / f"{done:02d}_{exp.group}.mcap"
+            exp.records.append((log.name, _run_one(start_rig, exp, log, backend, address, lockstep)))
+            sources.setdefault(exp.group, []).append(f"logs/{log.name}")
+
+    pressure_runs = [e for e in plan if e.group == "pressure"]
+    run_all(pressure_runs)
+    overrides = {}
+    for exp in pressure_runs:
+        for name, df in exp.records:
+            # the whole record: at rest under the positioning's last command, then the excitation
+            if "valve" in experiments:
+                t, u, y, ucol, ycol = pressure_record(df, name, "valve")
+                fits["valve"] = pressure.fit_valve(t, u, y, input_name=f"{name}: {ucol}", output_name=f"{name}: {ycol}")
+            if "line" in experiments:
+                t, u, y, ucol, ycol = pressure_record(df, name, "line")
+                fits["line"] = pressure.fit_line(t, u, y, input_name=f"{name}: {ucol}", output_name=f"{name}: {ycol}",
+                                                 input_held=not ucol.startswith("valve1_pressure"))
+    for key in ("valve", "line"):
+        if key in fits:
+            overrides.update({e.key: e.value for e in fits[key].estimates})
+    if overrides:
+        rig = start_rig.with_overrides(overrides)
+
+    def motion_runs(exps):
+        runs = []
+        for exp in exps:
+            for name, df in exp.records:
+                # position only: the force from the commands through the valve and line model
+                df = df.drop(columns=[c for c in df.columns if c.startswith(("p1_", "p2_", "force_"))])
+                t, x, force, _ = motion_record(df, name, rig)
+                # a ramp from after the pressures left the positioning's command (delay + 5 line
+                # time constants of desai2011: 0.2 s, 0.2 N into the ramp); a step from just before it
+                start = exp.position_s + RAMP_SETTLE_S if exp.group == "friction" else exp.position_s - 0.05
+                keep = t >= start
+                runs.append(friction_fit.MotionRun(t[keep] - t[keep][0], x[keep], force[keep], name=f"{name}: {exp.name}"))
+        return runs
+
+    ramps = [e for e in plan if e.group == "friction"]
+    if ramps:
+        run_all(ramps)
+        fit = friction_fit.fit_friction(motion_runs(ramps), count_m=rig["encoder.count_m"], stroke_m=rig["cylinder.stroke_m"], need="friction")
+        fits["friction"] = fit
+    if "mass" in experiments:
+        levels = [e.value for e in fits["friction"].estimates if e.key.startswith("friction.breakaway_n@")]
+        where = fits["friction"].rig_fragment["friction.position_m"]
+        steps = mass_plan(start_rig, lambda x: np.interp(x, where, levels))
+        run_all(steps)
+        fits["mass"] = friction_fit.fit_friction(motion_runs(ramps) + motion_runs(steps), count_m=rig["encoder.count_m"],
+                                                 stroke_m=rig["cylinder.stroke_m"], need="mass")
+    values: dict[str, object] = {}
+    for key, fit in fits.items():
+        for e in fit.estimates:
+            values[e.key] = e
+        for k, v in fit.rig_fragment.items():
+            values[k] = v
+    return fits, values, sources
+
+
+#: rig keys `identify run` sets, and the experiment each comes from
+def identified_rig_toml(start_rig, fits: dict, sources: dict) -> str:
+    """The start rig with every identified value in place, each commented with
+    its standard error and the experiment it came from."""
+    from pneumri.identify.report import RIG_KEYS, _fmt
+
+    overrides: dict[str, object] = {}
+    comments: dict[str, str] = {}
+    for name, fit in fits.items():
+        for e in fit.estimates:
+            if e.key in RIG_KEYS:
+                overrides[e.key] = e.value
+                comments[e.key] = f"identified ± {_fmt(e.std)} {e.unit} (1 SE), {name} experiment: {e.note}"
+        for k, v in fit.rig_fragment.items():
+            overrides[k] = v
+            comments[k] = f"identified, {name} experiment (breakaway levels in report.md)"
+    rig = start_rig.with_overrides({k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in overrides.items()})
+    text = rig.to_toml()
+    out, section = [], ""
+    for line in text.splitlines():
+        s = line.strip()
+        if s.startswith("[") and s.endswith("]"):
+            section = s.strip("[]")
+        elif "=" in s and not s.startswith("#"):
+            key = f"{section}.{s.split('=', 1)[0].strip()}"
+            if key in comments:
+                line = f"{line}  # {comments[key]}"
+        out.append(line)
+    head = [f"# pneumri identify run: identified from the experiments in logs/ (start rig {start_rig.name!r})",
+            "# every identified value is commented with its standard error and experiment; the rest is the start rig's", ""]
+    return "\n".join(head + out) + "\n"
+
+
+def identified_report(start_rig, fits: dict, sources: dict, figures: dict[str, str]) -> str:
+    from pneumri.identify.report import report_md
+
+    parts = [f"# Identification run (start rig {start_rig.name!r})", "",
+             "Each experiment ran as a supervised, logged run of the `experiment` controller (docs/identify.md); "
+             "the rig file `rig.toml` holds every identified value with its standard error.", ""]
+    for name, fit in fits.items():
+        body = report_md(fit, sources.get("pressure" if name in ("valve", "line") else ("friction" if name == "friction" else "mass"), []), figures[name])
+        parts.append(body.replace(f"# Identification: {fit.component}", f"## {name}", 1))
+    return "\n".join(parts)
