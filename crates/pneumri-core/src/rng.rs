@@ -14,6 +14,10 @@ pub mod stream {
     pub const PRESSURE_NOISE_2: u64 = 2;
     /// breakaway level of each stick (`friction.breakaway_spread`), counter = stick number
     pub const BREAKAWAY: u64 = 3;
+    /// valve 1 outlet pressure reading noise (virtual rig, `supply.pressure_noise_pa`), counter = substep
+    pub const VALVE_PRESSURE_NOISE_1: u64 = 4;
+    /// valve 2 outlet pressure reading noise
+    pub const VALVE_PRESSURE_NOISE_2: u64 = 5;
 }
 
 #[inline]

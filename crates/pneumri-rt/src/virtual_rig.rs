@@ -240,7 +240,14 @@ impl VirtualRig {
         }
         let (p1, p2) = self.plant.chamber_pressures(&self.state);
         self.valve_monitors.advance_to(self.state.t_s);
-        let [valve1_pa, valve2_pa] = self.valve_monitors.outlet();
+        let [mut valve1_pa, mut valve2_pa] = self.valve_monitors.outlet();
+        // the stress rig's pressure-sensor noise applies to the valve outlet readings as to the chambers'
+        let sigma = self.plant.pressure_noise_pa;
+        if sigma > 0.0 {
+            use pneumri_core::rng::{normal, stream};
+            valve1_pa += sigma * normal(self.plant.seed, stream::VALVE_PRESSURE_NOISE_1, self.state.substep);
+            valve2_pa += sigma * normal(self.plant.seed, stream::VALVE_PRESSURE_NOISE_2, self.state.substep);
+        }
         let force_v = if self.active.nonfinite_force {
             f64::NAN
         } else {

@@ -104,9 +104,9 @@ def cmd_run(args) -> int:
             (out / "logs").mkdir()
             for log in sorted(logs.glob("*.mcap")):
                 (out / "logs" / log.name).write_bytes(log.read_bytes())
-    for fit in fits.values():
-        for e in fit.estimates:
-            print(f"{e.key:34s} {e.value:12.6g} ± {e.std:.3g} {e.unit}")
+    shown = {e.key: e for fit in fits.values() for e in fit.estimates}
+    for e in shown.values():
+        print(f"{e.key:34s} {e.value:12.6g} ± {e.std:.3g} {e.unit}")
     print(f"-> {args.out}")
     return 0
 

@@ -234,7 +234,8 @@ def _equation_error_start(steps: list[MotionRun], windows: list[int], count_m: f
     return best[1] if best else fallback
 
 
-def fit_friction(runs: list[MotionRun], *, count_m: float, stroke_m: float, need: str = "friction") -> Fit:
+def fit_friction(runs: list[MotionRun], *, count_m: float, stroke_m: float, need: str = "friction",
+                 stribeck_velocity_m_s: float | None = None) -> Fit:
     """Breakaway map from the ramps, eq. (9) and the mass from the steps.
 
     Parameters
@@ -247,6 +248,9 @@ def fit_friction(runs: list[MotionRun], *, count_m: float, stroke_m: float, need
         Cylinder stroke [m] (the end stops).
     need
         ``"friction"`` requires ramps (the map), ``"mass"`` requires steps.
+    stribeck_velocity_m_s
+        Hold eq. (9)'s Stribeck velocity at this value instead of fitting it
+        (steps that cannot resolve the Stribeck curve still give M, Fc, b, Fs).
     """
     if not runs:
         raise InputError(f"{need} fit: got no runs; allowed: at least one breakaway ramp or force step")
@@ -309,7 +313,7 @@ def fit_friction(runs: list[MotionRun], *, count_m: float, stroke_m: float, need
         names = ["piston.mass_kg", "friction.coulomb_n", "friction.viscous_n_s_per_m", "friction.stribeck_n", "friction.stribeck_velocity_m_s"]
 
         def model(theta, map_scale=scale):
-            m, fc, b, fs, vs = np.exp(theta)
+            m, fc, b, fs, vs = np.exp(theta) if fixed_vs is None else np.append(np.exp(theta), fixed_vs)
             parts = []
             for r, w in zip(steps, windows):
                 xm, last = simulate_step(r, m, (fc, b, fs, vs), pos, map_scale, stroke_m)
@@ -319,7 +323,11 @@ def fit_friction(runs: list[MotionRun], *, count_m: float, stroke_m: float, need
         def residual(theta, map_scale=scale):
             return np.concatenate([xm - xd for xm, xd in model(theta, map_scale)])
 
+        fixed_vs = stribeck_velocity_m_s
         x0 = np.log(_equation_error_start(steps, windows, count_m, pos, scale, static_guess))
+        if fixed_vs is not None:
+            names, x0 = names[:4], x0[:4]
+            notes.append(f"friction.stribeck_velocity_m_s held at {fixed_vs:.3g} m/s (given, not fitted)")
         theta, cov_log, r, jac = least_squares(residual, x0, names, f"{need} fit", return_jac=True)
         if ramps and len(levels) > 1:
             # the map's own uncertainty moves the fit: dθ/dB = −(JᵀJ)⁻¹ Jᵀ ∂r/∂B, added as S Σ_B Sᵀ
@@ -349,7 +357,7 @@ def fit_friction(runs: list[MotionRun], *, count_m: float, stroke_m: float, need
             if not np.sqrt(var) < MAX_RELATIVE_STD:
                 raise InputError(f"{need} fit: the force steps do not determine {name} ({v:.3g} ± {v * np.sqrt(var):.3g}); "
                                  "allowed: steps at several force levels in both directions, from just above breakaway to well above it")
-        if vals[4] > 1.0 or vals[4] < 1e-4:
+        if fixed_vs is None and (vals[4] > 1.0 or vals[4] < 1e-4):
             raise InputError(f"{need} fit: the fitted friction.stribeck_velocity_m_s is {vals[4]:.3g} m/s, outside [1e-4, 1] m/s: "
                              "the steps do not resolve the Stribeck curve; allowed: steps slightly above breakaway")
         notes.append(f"position residual rms {np.sqrt(np.mean(r * r)) * 1e6:.3g} µm over {r.size} samples (encoder count {count_m * 1e6:.3g} µm)")

@@ -29,22 +29,24 @@ EXPERIMENTS = ("valve", "line", "friction", "mass")
 POSITION_S = 1.5
 #: the built-in precision controller approaches at 50 mm/s (controllers/precision.toml); planned slower
 POSITION_SPEED_M_S = 0.04
+#: the experiment starts once the slider has also rested 0.2 s (experiments.rs `rest_s`): time allowed for that [s]
+REST_SLACK_S = 1.0
 #: pressure experiment: length of the excitation [s] (≥ 10 periods of its slowest sine but one, 0.7 Hz)
 PRESSURE_S = 6.0
 #: pressure experiment: the multi-sine's largest excursion on u [Pa] (±7 % of the 275.8 kPa nominal)
 PRESSURE_AMPLITUDE_PA = 20e3
-#: breakaway ramps: rate of the net force [N/s] (2 mN per 2 ms tick: the level is read to a few mN)
-RAMP_RATE_N_S = 1.0
+#: breakaway ramps: rate of the net force [N/s] (1 mN per 2 ms tick: the level is read to a few mN)
+RAMP_RATE_N_S = 0.5
 #: breakaway ramps: the push ends after this travel [m] (40 encoder counts of desai2011)
 RAMP_TRAVEL_M = 0.5e-3
 #: a ramp runs until this many times the start rig's largest breakaway level (a true rig may be stiffer)
-RAMP_HEADROOM = 2.0
+RAMP_HEADROOM = 1.6
 #: a ramp's record starts this long after the positioning (the pressures settle on the ramp) [s]
 RAMP_SETTLE_S = 0.2
 #: distance kept from each soft limit by the ramp points [m]
 POINT_MARGIN_M = 5e-3
 #: force steps: levels as multiples of the identified breakaway at the start (from just above it to well above)
-STEP_LEVELS = (1.2, 1.6, 2.2)
+STEP_LEVELS = (1.1, 1.3, 1.7, 2.2)
 #: force steps: travel under the push [m]; braking then takes less than that again (F + Fc > F − Fc)
 STEP_TRAVEL_M = 0.03
 #: force steps: start this far from the soft limit they push away from [m]
@@ -67,7 +69,7 @@ class Experiment:
 
     @property
     def duration_s(self) -> float:
-        return self.position_s + self.experiment_s
+        return self.position_s + REST_SLACK_S + self.experiment_s
 
     def controller_toml(self) -> str:
         lines = ['kind = "experiment"', "velocity_filter_hz = 10.0", f"position_s = {self.position_s!r}"]
@@ -160,6 +162,19 @@ def mass_plan(rig, breakaway_at) -> list[Experiment]:
     return out
 
 
+def check_channels(rig, experiments: list[str], backend: str) -> None:
+    """The card must read what the pressure fits need (the virtual rig reads every channel)."""
+    if backend != "comedi":
+        return
+    wired = rig.to_dict().get("hardware", {}).get("comedi", {}).get("valve_pressure_channels", [])
+    if "valve" in experiments and not wired:
+        raise InputError(f"hardware.comedi.valve_pressure_channels: got {wired!r}; the valve experiment fits the valve outlet pressure "
+                         "(valve1/pressure); allowed: two analog-input channels [valve 1, valve 2] for --experiments valve, or leave valve out")
+    if "line" in experiments:
+        raise InputError("--experiments line: the comedi backend reads no chamber pressure (chamber1/pressure); allowed: the line "
+                         "experiment on a bench with the chamber-end pressure logged (--backend virtual, or `identify fit --component line` on its CSV)")
+
+
 def parse_experiments(text: str) -> list[str]:
     names = [s.strip() for s in text.split(",") if s.strip()]
     bad = [n for n in names if n not in EXPERIMENTS]
@@ -185,6 +200,18 @@ def _run_one(rig, exp: Experiment, log: Path, backend: str, address: str | None,
     return df
 
 
+def experiment_start_s(df, name: str) -> float:
+    """Where the experiment began in its log: the first tick without a velocity
+    estimate (the experiment controller's mark, experiments.rs)."""
+    v = df["velocity_mm_s"].to_numpy(dtype=float)
+    started = np.nonzero(np.isnan(v) & (df["supervisor"].to_numpy() == "ok"))[0]
+    started = started[started > 0]
+    if not started.size:
+        raise InputError(f"{name}: the experiment never began (the slider did not come to rest at its point); "
+                         "allowed: a rig the precision controller can position (check the start rig)")
+    return float(df["t_s"].iloc[int(started[0])])
+
+
 def _progress(i: int, n: int, exp: Experiment, stream=sys.stderr):
     print(f"[{i}/{n}] {exp.name} ({exp.duration_s:.1f} s)", file=stream, flush=True)
 
@@ -199,6 +226,7 @@ def identify_run(start_rig, experiments: list[str], *, backend: str, address: st
 
     fits: dict[str, object] = {}
     sources: dict[str, list[str]] = {}
+    check_channels(start_rig, experiments, backend)
     plan: list[Experiment] = []
     # every planned run is checked against the soft limits before the first starts
     if "valve" in experiments or "line" in experiments:
@@ -247,9 +275,10 @@ def identify_run(start_rig, experiments: list[str], *, backend: str, address: st
                 # position only: the force from the commands through the valve and line model
                 df = df.drop(columns=[c for c in df.columns if c.startswith(("p1_", "p2_", "force_"))])
                 t, x, force, _ = motion_record(df, name, rig)
+                began = experiment_start_s(df, name)
                 # a ramp from after the pressures left the positioning's command (delay + 5 line
                 # time constants of desai2011: 0.2 s, 0.2 N into the ramp); a step from just before it
-                start = exp.position_s + RAMP_SETTLE_S if exp.group == "friction" else exp.position_s - 0.05
+                start = began + RAMP_SETTLE_S if exp.group == "friction" else began - 0.05
                 keep = t >= start
                 runs.append(friction_fit.MotionRun(t[keep] - t[keep][0], x[keep], force[keep], name=f"{name}: {exp.name}"))
         return runs
@@ -264,8 +293,17 @@ def identify_run(start_rig, experiments: list[str], *, backend: str, address: st
         where = fits["friction"].rig_fragment["friction.position_m"]
         steps = mass_plan(start_rig, lambda x: np.interp(x, where, levels))
         run_all(steps)
-        fits["mass"] = friction_fit.fit_friction(motion_runs(ramps) + motion_runs(steps), count_m=rig["encoder.count_m"],
-                                                 stroke_m=rig["cylinder.stroke_m"], need="mass")
+        runs = motion_runs(ramps) + motion_runs(steps)
+        geometry = dict(count_m=rig["encoder.count_m"], stroke_m=rig["cylinder.stroke_m"], need="mass")
+        try:
+            fits["mass"] = friction_fit.fit_friction(runs, **geometry)
+        except InputError as exc:
+            if "friction.stribeck_velocity_m_s" not in str(exc) and "friction.viscous_n_s_per_m" not in str(exc):
+                raise
+            # steps resolve the Stribeck velocity poorly (its curve is crossed in a few ms): the start
+            # rig's value is kept, said so in rig.toml and report.md, and the rest is fitted
+            fits["mass"] = friction_fit.fit_friction(runs, **geometry, stribeck_velocity_m_s=start_rig["friction.stribeck_velocity_m_s"])
+            fits["mass"].notes.append(f"friction.stribeck_velocity_m_s not identified ({exc}); the start rig's value is kept")
     values: dict[str, object] = {}
     for key, fit in fits.items():
         for e in fit.estimates:
@@ -283,14 +321,19 @@ def identified_rig_toml(start_rig, fits: dict, sources: dict) -> str:
 
     overrides: dict[str, object] = {}
     comments: dict[str, str] = {}
+    what = {"valve": "valve experiment (pressure multi-sine, valve outlet pressure)",
+            "line": "line experiment (pressure multi-sine, chamber pressure)",
+            "friction": "friction experiment (breakaway ramps)", "mass": "mass experiment (force steps)"}
     for name, fit in fits.items():
         for e in fit.estimates:
             if e.key in RIG_KEYS:
-                overrides[e.key] = e.value
-                comments[e.key] = f"identified ± {_fmt(e.std)} {e.unit} (1 SE), {name} experiment: {e.note}"
+                overrides[e.key] = float(f"{e.value:.6g}")
+                comments[e.key] = f"identified ± {_fmt(e.std)} {e.unit} (1 SE), {what[name]}: {e.note}"
         for k, v in fit.rig_fragment.items():
-            overrides[k] = v
-            comments[k] = f"identified, {name} experiment (breakaway levels in report.md)"
+            overrides[k] = [float(f"{x:.6g}") for x in v] if isinstance(v, (list, tuple)) else v
+            comments[k] = f"identified, {what['friction']}: breakaway level / level at the first point (levels in report.md)"
+    if "mass" in fits and "friction.stribeck_velocity_m_s" not in overrides:
+        comments["friction.stribeck_velocity_m_s"] = "NOT identified (the force steps do not resolve it): the start rig's value, report.md"
     rig = start_rig.with_overrides({k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in overrides.items()})
     text = rig.to_toml()
     out, section = [], ""

@@ -2,10 +2,12 @@
 //! the same code runs in `simulate`, on the virtual rig and on the card, under
 //! the supervisor like any run (docs/identify.md, "Experiments").
 //!
-//! Every experiment first holds the slider at the profile's setpoint with the
-//! built-in `precision` controller for `position_s` (the point along the
-//! stroke where it is done), then applies its open-loop command from
-//! t_e = t − `position_s`. The command is written as a net pneumatic force:
+//! Every experiment first brings the slider to the profile's setpoint with the
+//! built-in `precision` controller (the point along the stroke where it is
+//! done) for at least `position_s` and until the encoder has not changed for
+//! `rest_s`, then applies its open-loop command from that tick on (t_e = 0).
+//! From then on the controller has no velocity estimate (NaN, logged as such):
+//! that is how a log shows where the experiment began. The command is written as a net pneumatic force:
 //! P1 = Pn + u, P2 = Pn − u gives F = P1 A1 − P2 A2 = (A1 + A2) u + Pn A_r, so
 //! u = (F − Pn A_r)/(A1 + A2); F = 0 is the balance command.
 //!
@@ -60,9 +62,12 @@ pub const MULTISINE_HZ: [f64; 7] = [0.3, 0.7, 1.5, 3.1, 6.3, 12.7, 25.0];
 pub struct ExperimentParams {
     /// what is done after the positioning
     pub experiment: ExperimentKind,
-    /// time the `precision` controller gets to bring the slider to the setpoint [s]
+    /// least time the `precision` controller gets to bring the slider to the setpoint [s]
     #[serde(default = "position_default")]
     pub position_s: f64,
+    /// then the encoder must be still this long before the experiment starts [s]
+    #[serde(default = "rest_default")]
+    pub rest_s: f64,
     /// pressure: the excitation
     #[serde(default = "signal_default")]
     pub signal: PressureSignal,
@@ -92,6 +97,9 @@ pub struct ExperimentParams {
 fn position_default() -> f64 {
     2.0
 }
+fn rest_default() -> f64 {
+    0.2
+}
 fn signal_default() -> PressureSignal {
     PressureSignal::Multisine
 }
@@ -112,6 +120,7 @@ impl ExperimentParams {
     /// Checks every parameter, naming the first bad one.
     pub fn validate(&self) -> Result<()> {
         check_range("position_s", self.position_s, 0.0, 60.0)?;
+        check_range("rest_s", self.rest_s, 0.0, 10.0)?;
         check_span("amplitude_pa", self.amplitude_pa, MAX_COMMAND_PA)?;
         check_range("press_n", self.press_n, 0.0, 1e4)?;
         check_span("step_hold_s", self.step_hold_s, 60.0)?;
@@ -206,21 +215,19 @@ impl ExperimentController {
 impl Controller for ExperimentController {
     fn update(&mut self, m: &Measurement) -> f64 {
         let p = self.params;
-        if m.t_s < p.position_s {
-            return self.positioner.update(m);
-        }
-        let t_e = m.t_s - p.position_s;
-        if self.start_position_m.is_nan() {
-            self.start_position_m = m.position_m;
-            self.start_t_s = m.t_s;
-            self.last_position_m = m.position_m;
-            self.last_move_t_s = m.t_s;
-        }
-        let step_m = m.position_m - self.last_position_m;
+        let step_m = if self.last_position_m.is_nan() { f64::INFINITY } else { m.position_m - self.last_position_m };
         if step_m != 0.0 {
             self.last_move_t_s = m.t_s;
             self.last_position_m = m.position_m;
         }
+        if self.start_position_m.is_nan() {
+            if m.t_s < p.position_s || m.t_s - self.last_move_t_s < p.rest_s {
+                return self.positioner.update(m);
+            }
+            self.start_position_m = m.position_m;
+            self.start_t_s = m.t_s;
+        }
+        let t_e = m.t_s - self.start_t_s;
         let moved = m.position_m - self.start_position_m;
         match p.experiment {
             ExperimentKind::Pressure => {
@@ -272,7 +279,11 @@ impl Controller for ExperimentController {
     }
 
     fn velocity_estimate(&self) -> f64 {
-        self.positioner.velocity_estimate()
+        if self.start_position_m.is_nan() {
+            self.positioner.velocity_estimate()
+        } else {
+            f64::NAN // open loop: no estimate (marks the experiment's start in the log)
+        }
     }
 }
 
@@ -299,7 +310,7 @@ mod tests {
     #[test]
     fn pressure_experiment_keeps_the_net_force_toward_the_retracted_stop() {
         let r = rig();
-        let mut c = experiment("kind = \"experiment\"\nvelocity_filter_hz = 10.0\nexperiment = \"pressure\"\nposition_s = 0.0\namplitude_pa = 30e3\n");
+        let mut c = experiment("kind = \"experiment\"\nvelocity_filter_hz = 10.0\nexperiment = \"pressure\"\nposition_s = 0.0\nrest_s = 0.0\namplitude_pa = 30e3\n");
         let mut lowest = f64::INFINITY;
         let mut highest = f64::NEG_INFINITY;
         for k in 0..5000 {
@@ -316,7 +327,7 @@ mod tests {
     #[test]
     fn ramp_rises_at_its_rate_and_ends_at_its_travel() {
         let r = rig();
-        let mut c = experiment("kind = \"experiment\"\nvelocity_filter_hz = 10.0\nexperiment = \"force_ramp\"\nposition_s = 0.0\nrate_n_s = -0.5\n");
+        let mut c = experiment("kind = \"experiment\"\nvelocity_filter_hz = 10.0\nexperiment = \"force_ramp\"\nposition_s = 0.0\nrest_s = 0.0\nrate_n_s = -0.5\n");
         let force = |u: f64| r.control_area_m2() * u + r.rod_bias_force_n();
         assert!(force(c.update(&at(0.0, 0.05))).abs() < 1e-9);
         assert!((force(c.update(&at(2.0, 0.05))) + 1.0).abs() < 1e-9);
@@ -328,7 +339,7 @@ mod tests {
     #[test]
     fn step_pushes_then_brakes_then_balances() {
         let r = rig();
-        let text = "kind = \"experiment\"\nvelocity_filter_hz = 10.0\nexperiment = \"force_step\"\nposition_s = 0.0\nforce_n = 3.0\ntravel_m = 0.02\nbrake_friction_n = 1.0\n";
+        let text = "kind = \"experiment\"\nvelocity_filter_hz = 10.0\nexperiment = \"force_step\"\nposition_s = 0.0\nrest_s = 0.0\nforce_n = 3.0\ntravel_m = 0.02\nbrake_friction_n = 1.0\n";
         let mut c = experiment(text);
         let force = |u: f64| r.control_area_m2() * u + r.rod_bias_force_n();
         assert!((force(c.update(&at(0.0, 0.01))) - 3.0).abs() < 1e-9);
