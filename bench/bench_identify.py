@@ -5,6 +5,9 @@ same data, timed in the same run.
 
     .venv/bin/python bench/bench_identify.py
 
+Last: the wall time of a whole `identify run` on a lock-step virtual rig,
+against the experiments' own duration (what a real rig takes, in real time).
+
 The data are the plant's (the tests' truth: valve 35 rad/s / 0.7, line 20 rad/s
 / 0.35 / 40 ms, mass 0.9 kg, friction 0.9 / 0.5 / 0.6 / 0.025 with a map),
 4 s of multi-sine at 500 Hz with 0.3 kPa of noise, 10 breakaway ramps and 6
@@ -94,7 +97,8 @@ def main() -> None:
     cases = [
         ("valve", {**VALVE, "line.hf_gain": 1.0, "line.delay_s": 0.0}, fit_valve, 1, 0.0),
         ("line", {"valve.hf_gain": 1.0, **LINE}, fit_line, 1, 0.04),
-        ("valve+line", {**VALVE, **LINE}, fit_valve_line, 2, 0.04),
+        # the chain alone has two valve/line splits (docs/identify.md): the valve is given, the line fitted
+        ("valve+line", {**VALVE, **LINE}, lambda t, u, y: fit_valve_line(t, u, y, valve=(35.0, 0.7)), 2, 0.04),
     ]
     print(f"{'component':12s} {'fit [s]':>9s} {'curve_fit [s]':>14s} {'ratio':>7s}")
     for name, overrides, fit, n, delay in cases:
@@ -116,6 +120,50 @@ def main() -> None:
     scale = np.array(fit.rig_fragment["friction.scale"])
     t_ref, _ = timed(lambda: reference_slider(steps, pos, scale))
     print(f"{'friction':12s} {t_fit:9.3f} {t_ref:14.3f} {t_fit / t_ref:7.2f}   (fit: map + eq. (9) + mass; reference: eq. (9) + mass, map given)")
+    bench_identify_run()
+
+
+def bench_identify_run() -> None:
+    """`pneumri identify run` on a self-started lock-step virtual rig (desai2011): its wall
+    time against the experiments' own duration (the wall time on a real rig, paced in
+    real time), and the fits' share of it."""
+    import tempfile
+    from pathlib import Path
+
+    import pneumri.identify.run as run_mod
+    from pneumri.identify import friction, pressure
+
+    spent = {"fits": 0.0}
+
+    def timing(fn):
+        def wrapped(*a, **k):
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                spent["fits"] += time.perf_counter() - t0
+        return wrapped
+
+    originals = (pressure.fit_valve, pressure.fit_line, friction.fit_friction)
+    pressure.fit_valve, pressure.fit_line, friction.fit_friction = (timing(f) for f in originals)
+    planned = []
+    original_run_one = run_mod._run_one
+
+    def run_one(rig, exp, *a, **k):
+        planned.append(exp.duration_s)
+        return original_run_one(rig, exp, *a, **k)
+
+    run_mod._run_one = run_one
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            wall, _ = timed(lambda: run_mod.identify_run(pneumri.load_rig("desai2011"), list(run_mod.EXPERIMENTS), backend="virtual",
+                                                         address=None, logs_dir=Path(tmp), lockstep=True, progress=False))
+    finally:
+        pressure.fit_valve, pressure.fit_line, friction.fit_friction = originals
+        run_mod._run_one = original_run_one
+    experiment_s = sum(planned)
+    print(f"identify run (virtual rig, lock-step): {len(planned)} experiments, {experiment_s:.1f} s of experiment time, "
+          f"wall {wall:.1f} s (ratio {wall / experiment_s:.2f} of real time), fits {spent['fits']:.1f} s")
 
 
 if __name__ == "__main__":
