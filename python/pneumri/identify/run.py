@@ -194,6 +194,8 @@ def _run_one(rig, exp: Experiment, log: Path, backend: str, address: str | None,
     ctrl = ControllerConfig(_core.ControllerConfig(exp.controller_toml(), []), "experiment")
     profile = Profile(_core.Profile.from_steps("identify", exp.position_m, [], float(exp.duration_s)))
     report = run(rig, ctrl, profile, backend=backend, address=address, log=log, lockstep=lockstep)
+    if report.get("fault") == "operator_stop":
+        raise RigFault(f"identify run: {exp.name}: stopped by the operator; nothing written")
     if report.get("fault"):
         raise RigFault(f"identify run: {exp.name}: the supervisor stopped the run: {report.get('fault_message', report.get('fault'))} (log: {log.name})")
     df = read_table(log)
