@@ -54,6 +54,8 @@ pub struct TickRecord {
     pub read_status: u8,
     /// 0 ok, 1 safe_hold, 2 vented
     pub supervisor: u8,
+    /// `valve1/pressure`, `valve2/pressure`: valve outlet pressures as read, gauge [Pa] (NaN: not measured)
+    pub valve_pressure_pa: [f64; 2],
 }
 
 /// The end-of-run summary.
@@ -213,7 +215,14 @@ fn tick_json(r: &TickRecord, out: &mut String) {
         _ => "vented",
     };
     let _ = write!(out, "{{\"tick\":{},", r.tick);
-    let timing = [("period", r.period_s), ("work", r.work_s), ("latency", r.latency_s), ("force_volts", r.force_volts)];
+    let timing = [
+        ("period", r.period_s),
+        ("work", r.work_s),
+        ("latency", r.latency_s),
+        ("force_volts", r.force_volts),
+        ("valve1_pressure", r.valve_pressure_pa[0]),
+        ("valve2_pressure", r.valve_pressure_pa[1]),
+    ];
     let signals = SIGNALS.iter().map(|(name, _)| *name).zip(r.sample.values());
     for (k, v) in timing.into_iter().chain(signals) {
         let _ = write!(out, "\"{k}\":");
@@ -243,7 +252,8 @@ fn robot_tick_json(axes: &[TickRecord], out: &mut String) {
     for (i, r) in axes.iter().enumerate() {
         // the time is the loop's (above), every other signal the axis's
         let signals = SIGNALS.iter().map(|(name, _)| *name).zip(r.sample.values()).filter(|(name, _)| *name != "t");
-        for (k, v) in std::iter::once(("force_volts", r.force_volts)).chain(signals) {
+        let readings = [("force_volts", r.force_volts), ("valve1_pressure", r.valve_pressure_pa[0]), ("valve2_pressure", r.valve_pressure_pa[1])];
+        for (k, v) in readings.into_iter().chain(signals) {
             let _ = write!(out, ",\"axis{i}/{k}\":");
             num(out, v);
         }

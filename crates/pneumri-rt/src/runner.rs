@@ -676,6 +676,7 @@ fn run_loop(
                     Status::Error(_) => 2,
                 },
                 supervisor: a.state.code(),
+                valve_pressure_pa: a.readings.valve_pressure_pa,
             };
             // a robot of several axes: one message per tick, completed by the last axis
             let item = if i + 1 < n_axes { LogItem::AxisTick(rec) } else { LogItem::Tick(rec) };

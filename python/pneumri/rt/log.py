@@ -28,6 +28,8 @@ RT_COLUMNS: tuple[tuple[str, str, float], ...] = (
     ("overruns", "overruns", 1.0),
     ("read_status", "read_status", 1.0),
     ("supervisor", "supervisor", 1.0),
+    ("valve1_pressure", "valve1_pressure_kpa", 1e-3),
+    ("valve2_pressure", "valve2_pressure_kpa", 1e-3),
 )
 
 
@@ -85,7 +87,7 @@ def load(path: str | os.PathLike) -> Log:
 
 #: the loop's fields that are per axis in the log of a robot of several axes (the others,
 #: tick, period, work, latency, overruns, are the loop's, once per tick)
-ROBOT_AXIS_FIELDS = ("encoder_counts", "force_volts", "read_status", "supervisor")
+ROBOT_AXIS_FIELDS = ("encoder_counts", "force_volts", "read_status", "supervisor", "valve1_pressure", "valve2_pressure")
 
 
 def struct_error():
