@@ -6,9 +6,11 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{check_range, Error, Result};
-/// Analog output: volts per code and range.
+/// A converter of the card (analog output or input): range and volts per code.
+/// The output rounds a voltage to its code; the input's ADC does the same to
+/// what it samples (mid-tread, saturating at the range's ends).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct AnalogOut {
+pub struct AnalogConverter {
     /// low end of the output range [V]
     pub min_v: f64,
     /// high end of the output range [V]
@@ -19,9 +21,25 @@ pub struct AnalogOut {
     pub max_code: u32,
 }
 
-impl AnalogOut {
+/// The card's analog outputs (valve commands).
+pub type AnalogOut = AnalogConverter;
+/// The card's analog inputs (force sensor, valve pressure monitors).
+pub type AnalogIn = AnalogConverter;
 
-    /// The code the card is given for `volts` (rounded, clamped to the range).
+impl AnalogConverter {
+    /// A converter of `bits` over [min_v, max_v] (2^bits codes).
+    pub fn new(bits: u32, min_v: f64, max_v: f64) -> Self {
+        let max_code = (1u64 << bits) as f64;
+        AnalogConverter { min_v, max_v, lsb_v: (max_v - min_v) / max_code, max_code: (1u32 << bits) - 1 }
+    }
+
+    /// What the converter makes of `volts`: the voltage of its code [V].
+    #[inline]
+    pub fn quantize(&self, volts: f64) -> f64 {
+        self.volts(self.code(volts))
+    }
+
+    /// The code for `volts` (rounded, clamped to the range).
     #[inline]
     pub fn code(&self, volts: f64) -> u32 {
         let c = ((volts - self.min_v) / self.lsb_v).round();
@@ -34,7 +52,7 @@ impl AnalogOut {
         }
     }
 
-    /// The voltage the card outputs for `code`.
+    /// The voltage of `code` [V].
     #[inline]
     pub fn volts(&self, code: u32) -> f64 {
         self.min_v + code as f64 * self.lsb_v

@@ -105,7 +105,9 @@ impl Default for SafetySettings {
     }
 }
 
-/// `[hardware.force]`: the force sensor on an analog input.
+/// `[hardware.force]`: the force sensor on an analog input. Its volt map is
+/// the last stage of the one force-sensor model (`needle::ForceSensorModel`:
+/// frame hysteresis → noise → volt map → AI quantization; docs/force.md).
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ForceSettings {
@@ -117,18 +119,46 @@ pub struct ForceSettings {
     pub to_controller: bool,
 }
 
-impl ForceSettings {
-    /// The sensor's output voltage for a force [V] (the volt map, one place
-    /// for the virtual rig that produces volts and the loop that reads them).
+/// The force sensor's linear volt map: volts = offset + force / sensitivity.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ForceVoltMap {
+    /// sensitivity [N/V]
+    pub n_per_v: f64,
+    /// output at zero force [V]
+    pub offset_v: f64,
+}
+
+impl ForceVoltMap {
+    /// The sensor's output voltage for a force [V] (the sensor side: simulation, virtual rig).
     #[inline]
     pub fn volts(&self, force_n: f64) -> f64 {
         self.offset_v + force_n / self.n_per_v
     }
 
-    /// The force for a sensor voltage [N] (every backend: mock, virtual, comedi).
+    /// The force for a sensor voltage [N] (the loop side, every backend: mock, virtual, comedi).
     #[inline]
     pub fn newtons(&self, volts: f64) -> f64 {
         (volts - self.offset_v) * self.n_per_v
+    }
+}
+
+impl ForceSettings {
+    /// The volt map of `[hardware.force]`.
+    #[inline]
+    pub fn volt_map(&self) -> ForceVoltMap {
+        ForceVoltMap { n_per_v: self.n_per_v, offset_v: self.offset_v }
+    }
+
+    /// The sensor's output voltage for a force [V] (`ForceVoltMap::volts`).
+    #[inline]
+    pub fn volts(&self, force_n: f64) -> f64 {
+        self.volt_map().volts(force_n)
+    }
+
+    /// The force for a sensor voltage [N] (`ForceVoltMap::newtons`).
+    #[inline]
+    pub fn newtons(&self, volts: f64) -> f64 {
+        self.volt_map().newtons(volts)
     }
 }
 

@@ -16,6 +16,7 @@ pub mod hysteresis;
 pub mod line;
 pub mod line_distributed;
 pub mod metrics;
+pub mod model;
 pub mod needle;
 pub mod parse;
 pub mod plant;
@@ -31,6 +32,7 @@ pub mod step;
 
 pub use controller::{Controller, ControllerConfig, Measurement};
 pub use error::{Error, Result};
+pub use model::{Data, Model};
 pub use plant::{Plant, PlantState};
 pub use profile::Profile;
 pub use rig::Rig;

@@ -48,7 +48,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{check_positive, check_range, Error, Result};
 use crate::hysteresis::PlayHysteresis;
+use crate::daq::AnalogIn;
 use crate::external::ExternalForce;
+use crate::hardware::ForceVoltMap;
 
 /// `[tissue]` of a rig file: a phantom (gelatin by default) in front of the needle.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -91,7 +93,7 @@ pub struct ForceSensorParams {
 }
 
 /// What the tissue model needs to know of the piston it acts on (the rig
-/// builds it: `Rig::piston_context`), so that this module never sees the rig.
+/// builds it: `Rig::piston_context`, `model::Model::piston`), so that this module never sees the rig.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PistonContext {
     /// `cylinder.stroke_m` [m]
@@ -231,29 +233,27 @@ impl Default for TissueState {
     }
 }
 
-/// A phantom in front of the needle: its parameters and state.
+/// A phantom in front of the needle: its parameters, compiled (the state is a
+/// `TissueState`, kept in the run's `model::Data`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Tissue {
     /// the parameters
     pub params: TissueParams,
     /// piston position at which the tip touches the surface [m]
     pub surface_m: f64,
-    /// the state
-    pub state: TissueState,
 }
 
 impl Tissue {
-    /// An intact phantom with its surface at piston position `surface_m`.
+    /// A phantom with its surface at piston position `surface_m`.
     pub fn new(params: TissueParams, surface_m: f64) -> Self {
-        Tissue { params, surface_m, state: TissueState::default() }
+        Tissue { params, surface_m }
     }
 
     /// Force on the needle along +x at piston position `x` and velocity `v`;
-    /// advances the state (puncture, grip, end of the cut) [N].
+    /// advances the state `st` (puncture, grip, end of the cut) [N].
     #[inline]
-    pub fn force(&mut self, x_m: f64, v_m_s: f64) -> f64 {
+    pub fn force(&self, st: &mut TissueState, x_m: f64, v_m_s: f64) -> f64 {
         let p = &self.params;
-        let st = &mut self.state;
         let d = x_m - self.surface_m;
         let dx = if st.x_prev_m.is_nan() { 0.0 } else { x_m - st.x_prev_m };
         st.x_prev_m = x_m;
@@ -285,11 +285,6 @@ impl Tissue {
             cutting = p.cutting_force_n * ((d - st.cut_end_m) / p.cutting_presliding_m).clamp(0.0, 1.0);
         }
         -(friction + cutting)
-    }
-
-    /// Back to an intact phantom.
-    pub fn reset(&mut self) {
-        self.state = TissueState::default();
     }
 }
 
@@ -335,117 +330,176 @@ impl GaussianNoise {
     }
 }
 
-/// The needle force sensor: frame hysteresis, noise, optional compensation.
+/// The needle force sensor, the one model of it (issue 10, item 6), compiled:
+///
+/// ```text
+/// F → frame hysteresis (PI, [force_sensor]) → + noise → volts (volt map, [hardware.force])
+///   → AI quantization ([daq] ai_*)   = the voltage the DAQ delivers
+///   → force = inverse volt map        = the loop's raw reading (every backend)
+///   → exact PI inverse (optional)     = the compensated reading
+/// ```
+///
+/// `simulate` runs the whole chain; the virtual rig runs it up to the voltage
+/// it sends, and the real-time loop inverts the volt map of what its backend
+/// read (`hardware::ForceVoltMap::newtons`), so a simulated reading equals, bit
+/// for bit, what the loop gets from the virtual rig. Without `[force_sensor]`
+/// the frame is ideal and noise-free; the volt map and the quantization stay.
 #[derive(Debug, Clone, PartialEq)]
-pub struct ForceSensor {
-    /// the frame: true force → reading (PI model, with its state)
+pub struct ForceSensorModel {
+    /// the frame: true force → reading, at rest at zero force
     frame: PlayHysteresis,
-    /// its exact inverse, consistent with the frame's state: reading → force
-    compensator: PlayHysteresis,
-    noise: GaussianNoise,
     /// noise standard deviation [N]
     pub noise_std_n: f64,
-    /// whether `measure` returns the compensated reading (else the raw one)
+    /// seed of the noise generator
+    pub seed: u64,
+    /// `[hardware.force]`: force ↔ sensor volts
+    pub volt_map: ForceVoltMap,
+    /// the card's analog input the sensor is wired to
+    pub ai: AnalogIn,
+    /// whether the reading given to the controller is the compensated one (else the raw one)
     pub compensate: bool,
-    /// reading before compensation at the last `measure` [N]
+}
+
+/// The force sensor's changing state (in `model::Data`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ForceSensorState {
+    /// the frame's play operators
+    frame: PlayHysteresis,
+    /// the exact inverse, consistent with the frame's state: raw reading → force
+    compensator: PlayHysteresis,
+    noise: GaussianNoise,
+    /// the AI voltage at the last reading [V]
+    pub last_volts: f64,
+    /// reading before compensation at the last reading [N]
     pub last_raw_n: f64,
-    /// compensated reading at the last `measure` [N]
+    /// compensated reading at the last reading [N]
     pub last_compensated_n: f64,
 }
 
-impl ForceSensor {
-    /// A sensor at rest at zero force.
-    pub fn new(params: &ForceSensorParams, compensate: bool) -> Result<Self> {
-        params.validate()?;
-        let frame = params.hysteresis()?;
-        let compensator = frame.inverse();
-        Ok(ForceSensor {
-            frame,
-            compensator,
-            noise: GaussianNoise::new(params.seed),
-            noise_std_n: params.noise_std_n,
-            compensate,
-            last_raw_n: f64::NAN,
-            last_compensated_n: f64::NAN,
-        })
+impl ForceSensorModel {
+    /// The sensor of `[force_sensor]` (`None`: an ideal frame without noise),
+    /// read through `volt_map` on the analog input `ai`; `compensate`: the
+    /// controller gets the reading compensated with the frame's exact inverse.
+    pub fn new(params: Option<&ForceSensorParams>, volt_map: ForceVoltMap, ai: AnalogIn, compensate: bool) -> Result<Self> {
+        let (frame, noise_std_n, seed) = match params {
+            Some(p) => {
+                p.validate()?;
+                (p.hysteresis()?, p.noise_std_n, p.seed)
+            }
+            None => (PlayHysteresis::new(vec![0.0], vec![1.0]).expect("identity model"), 0.0, 0),
+        };
+        Ok(ForceSensorModel { frame, noise_std_n, seed, volt_map, ai, compensate })
     }
 
-    /// An ideal sensor: reading = true force.
-    pub fn ideal() -> Self {
-        let frame = PlayHysteresis::new(vec![0.0], vec![1.0]).expect("identity model");
-        let compensator = frame.inverse();
-        ForceSensor {
-            frame,
-            compensator,
-            noise: GaussianNoise::new(0),
-            noise_std_n: 0.0,
-            compensate: false,
+    /// At rest at zero force, the noise generator at its seed.
+    pub fn initial_state(&self) -> ForceSensorState {
+        ForceSensorState {
+            frame: self.frame.clone(),
+            compensator: self.frame.inverse(),
+            noise: GaussianNoise::new(self.seed),
+            last_volts: f64::NAN,
             last_raw_n: f64::NAN,
             last_compensated_n: f64::NAN,
         }
+    }
+
+    /// The voltage the DAQ delivers for a sensor output of `reading_n` (volt map, AI quantization) [V].
+    #[inline]
+    pub fn volts(&self, reading_n: f64) -> f64 {
+        self.ai.quantize(self.volt_map.volts(reading_n))
     }
 
     /// One reading of `true_force_n`: the reading the controller gets
-    /// (compensated or raw); both are kept in `last_raw_n`, `last_compensated_n`.
+    /// (compensated or raw); the volts, the raw and the compensated reading
+    /// are kept in the state.
     #[inline]
-    pub fn read(&mut self, true_force_n: f64) -> f64 {
+    pub fn read(&self, st: &mut ForceSensorState, true_force_n: f64) -> f64 {
         if !true_force_n.is_finite() {
-            self.last_raw_n = f64::NAN;
-            self.last_compensated_n = f64::NAN;
+            st.last_volts = f64::NAN;
+            st.last_raw_n = f64::NAN;
+            st.last_compensated_n = f64::NAN;
             return f64::NAN;
         }
-        let frame = self.frame.step(true_force_n).expect("finite force");
-        let noise = if self.noise_std_n > 0.0 { self.noise_std_n * self.noise.standard_normal() } else { 0.0 };
-        let raw = frame + noise;
-        self.last_raw_n = raw;
-        self.last_compensated_n = self.compensator.step(raw).expect("finite reading");
+        let frame = st.frame.step(true_force_n).expect("finite force");
+        let noise = if self.noise_std_n > 0.0 { self.noise_std_n * st.noise.standard_normal() } else { 0.0 };
+        st.last_volts = self.volts(frame + noise);
+        let raw = self.volt_map.newtons(st.last_volts);
+        st.last_raw_n = raw;
+        st.last_compensated_n = st.compensator.step(raw).expect("finite reading");
         if self.compensate {
-            self.last_compensated_n
+            st.last_compensated_n
         } else {
             raw
         }
     }
 }
 
-/// A needle on the piston, a phantom in front of it and the force sensor: the
-/// simulator's external force.
+/// A needle on the piston, a phantom in front of it and the force sensor
+/// between them, compiled (`model::Model::needle`).
 #[derive(Debug, Clone, PartialEq)]
-pub struct NeedleInsertion {
+pub struct NeedleModel {
     /// the phantom
     pub tissue: Tissue,
     /// the sensor between needle and slider
-    pub sensor: ForceSensor,
+    pub sensor: ForceSensorModel,
+}
+
+/// The needle's changing state: the phantom's and the sensor's (`model::Data::needle`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct NeedleState {
+    pub tissue: TissueState,
+    pub sensor: ForceSensorState,
+}
+
+impl NeedleModel {
+    /// The phantom `tissue` in front of a needle on `piston` (validated
+    /// against it), measured by `sensor`.
+    pub fn new(tissue: TissueParams, sensor: ForceSensorModel, piston: &PistonContext) -> Result<Self> {
+        tissue.validate(piston)?;
+        let surface = piston.initial_position_m + tissue.surface_distance_m;
+        Ok(NeedleModel { tissue: Tissue::new(tissue, surface), sensor })
+    }
+
+    /// An intact phantom, the sensor at rest.
+    pub fn initial_state(&self) -> NeedleState {
+        NeedleState { tissue: TissueState::default(), sensor: self.sensor.initial_state() }
+    }
+}
+
+/// A needle model with its own state: a needle insertion to hand to
+/// `sim::simulate`, or to drive as an `ExternalForce` on its own.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NeedleInsertion {
+    pub model: NeedleModel,
+    pub state: NeedleState,
 }
 
 impl NeedleInsertion {
-    /// The phantom `tissue` in front of a needle on `piston` (validated
-    /// against it), measured by `sensor` (an ideal sensor when `None`);
-    /// `compensate_hysteresis`: the sensor reports the reading compensated
-    /// with the exact inverse of its frame hysteresis.
-    pub fn new(tissue: TissueParams, sensor: Option<&ForceSensorParams>, piston: &PistonContext, compensate_hysteresis: bool) -> Result<Self> {
-        tissue.validate(piston)?;
-        let sensor = match sensor {
-            Some(s) => ForceSensor::new(s, compensate_hysteresis)?,
-            None => ForceSensor::ideal(),
-        };
-        let surface = piston.initial_position_m + tissue.surface_distance_m;
-        Ok(NeedleInsertion { tissue: Tissue::new(tissue, surface), sensor })
+    /// `model` from its initial state.
+    pub fn new(model: NeedleModel) -> Self {
+        let state = model.initial_state();
+        NeedleInsertion { model, state }
+    }
+
+    /// Back to an intact phantom and a sensor at rest.
+    pub fn reset(&mut self) {
+        self.state = self.model.initial_state();
     }
 }
 
 impl ExternalForce for NeedleInsertion {
     #[inline]
     fn force(&mut self, _t_s: f64, x_m: f64, v_m_s: f64) -> f64 {
-        self.tissue.force(x_m, v_m_s)
+        self.model.tissue.force(&mut self.state.tissue, x_m, v_m_s)
     }
 
     #[inline]
     fn measure(&mut self, _t_s: f64, true_force_n: f64) -> f64 {
-        self.sensor.read(true_force_n)
+        self.model.sensor.read(&mut self.state.sensor, true_force_n)
     }
 
     fn raw_reading(&self) -> f64 {
-        self.sensor.last_raw_n
+        self.state.sensor.last_raw_n
     }
 }
 
@@ -462,15 +516,29 @@ mod tests {
         Rig::builtin("desai2011", &o).unwrap().unwrap()
     }
 
-    fn tissue(r: &Rig) -> Tissue {
+    /// The rig's phantom with its own state, driven directly.
+    struct Driven {
+        params: TissueParams,
+        surface_m: f64,
+        state: TissueState,
+        model: Tissue,
+    }
+
+    impl Driven {
+        fn force(&mut self, x_m: f64, v_m_s: f64) -> f64 {
+            self.model.force(&mut self.state, x_m, v_m_s)
+        }
+    }
+
+    fn tissue(r: &Rig) -> Driven {
         let p = r.tissue.clone().unwrap();
         let s = r.piston.initial_position_m + p.surface_distance_m;
-        Tissue::new(p, s)
+        Driven { params: p.clone(), surface_m: s, state: TissueState::default(), model: Tissue::new(p, s) }
     }
 
     /// Drives the tissue kinematically through `path` (positions) at `speed`,
     /// in steps of `dx`; returns (x, v, F) samples.
-    fn drive(t: &mut Tissue, path: &[f64], dx: f64) -> Vec<(f64, f64, f64)> {
+    fn drive(t: &mut Driven, path: &[f64], dx: f64) -> Vec<(f64, f64, f64)> {
         let speed = 2e-3;
         let mut out = Vec::new();
         let mut x = path[0];
@@ -603,17 +671,39 @@ mod tests {
     }
 
     #[test]
-    fn sensor_hysteresis_is_removed_exactly_without_noise() {
+    fn sensor_hysteresis_is_removed_to_the_ai_resolution_without_noise() {
         let r = rig(&[("force_sensor.noise_std_n", "0.0")]);
-        let mut s = ForceSensor::new(r.force_sensor.as_ref().unwrap(), true).unwrap();
-        let mut max_raw: f64 = 0.0;
+        let volt_map = ForceVoltMap { n_per_v: 1.0, offset_v: 0.0 };
+        let ai = AnalogIn::new(r.daq.ai_bits, r.daq.ai_min_v, r.daq.ai_max_v);
+        let sensor = ForceSensorModel::new(r.force_sensor.as_ref(), volt_map, ai, true).unwrap();
+        let mut st = sensor.initial_state();
+        // the AI rounds to half an LSB; the inverse PI is a PI with weights
+        // 1/w0, −w_i/(S_i S_{i−1}) (S_i the partial sums), so it amplifies a
+        // reading error by at most the sum of their magnitudes, 2/w0 − 1/S_n
+        let w = &r.force_sensor.as_ref().unwrap().weights;
+        let lipschitz = 2.0 / w[0] - 1.0 / w.iter().sum::<f64>();
+        let bound = 0.5 * ai.lsb_v * volt_map.n_per_v * lipschitz * (1.0 + 1e-9);
+        let (mut max_raw, mut max_comp): (f64, f64) = (0.0, 0.0);
         for k in 0..4000 {
             let f = -0.6 * (k as f64 * 0.003).sin().abs() * (1.0 + 0.3 * (k as f64 * 0.05).sin());
-            let c = s.read(f);
-            assert!((c - f).abs() < 1e-12, "compensated {c} vs {f}");
-            max_raw = max_raw.max((s.last_raw_n - f).abs());
+            let c = sensor.read(&mut st, f);
+            max_comp = max_comp.max((c - f).abs());
+            max_raw = max_raw.max((st.last_raw_n - f).abs());
+            // the volts are codes of the card, the raw reading their inverse volt map
+            let code = ((st.last_volts - ai.min_v) / ai.lsb_v).round();
+            assert_eq!(st.last_volts, ai.volts(code as u32));
+            assert_eq!(st.last_raw_n, volt_map.newtons(st.last_volts));
         }
+        assert!(max_comp <= bound, "compensated error {max_comp} N, bound {bound} N");
         assert!(max_raw > 0.02, "the frame is hysteretic: raw error up to {max_raw} N");
+        // an ideal frame reads the force to the AI resolution
+        let ideal = ForceSensorModel::new(None, volt_map, ai, false).unwrap();
+        let mut st = ideal.initial_state();
+        for f in [-0.3217, 0.0, 1.5, -2.0001] {
+            assert!((ideal.read(&mut st, f) - f).abs() <= 0.5 * ai.lsb_v * (1.0 + 1e-9));
+        }
+        // the AI saturates at its range: the sensor cannot report more
+        assert_eq!(ideal.read(&mut st, 50.0), volt_map.newtons(ai.volts(ai.max_code)));
     }
 
     #[test]
@@ -656,8 +746,8 @@ mod tests {
         let mut cfg = ControllerConfig::builtin("smc1").unwrap().unwrap();
         cfg.estimator.force_feedforward = ff;
         let mut c = cfg.build(&r);
-        let mut ext = r.needle_insertion(true).unwrap();
-        let run = simulate(&r, c.as_mut(), &Profile::insertion(), Some(&mut ext)).unwrap();
+        let mut needle = r.needle_insertion(true).unwrap();
+        let run = simulate(&r, c.as_mut(), &Profile::insertion(), Some(&mut needle)).unwrap();
         let inside: Vec<_> = run.samples.iter().filter(|s| s.force_external_n != 0.0).collect();
         let rms = |f: &dyn Fn(&&crate::sim::Sample) -> f64| (inside.iter().map(|s| f(s).powi(2)).sum::<f64>() / inside.len() as f64).sqrt();
         (

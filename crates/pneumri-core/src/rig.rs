@@ -5,6 +5,10 @@
 //! changed. Unknown keys, wrong types and out-of-range values are rejected with
 //! the dotted key, the value and what is allowed.
 //!
+//! `Rig` is the serde composition of the sections (each section's struct and
+//! its own checks live in its component's module) plus the checks across
+//! sections (`validate`); `model::Model::compile` builds the components.
+//!
 //! Optional sections: `[tissue]` (a phantom for needle insertion runs) and
 //! `[force_sensor]` (the needle force sensor), see `needle.rs`; a rig file
 //! without them still parses, and then has no phantom and an ideal sensor.
@@ -16,13 +20,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::daq::{AnalogOut, CommandPath, ValveMap};
 pub use crate::error::check_span;
 use crate::error::{check_range, Error, Result};
-use crate::friction::{Bristle, FrictionLaw};
-use crate::line::{LineConstants};
-use crate::plant::Plant;
-use crate::pressure::{Cascade, LeadLag};
 pub use crate::daq::{Daq, Encoder};
 pub use crate::friction::{interp_clamped, Friction};
 pub use crate::line_distributed::Air;
@@ -255,16 +254,6 @@ impl Rig {
         }
     }
 
-    /// The needle meeting this rig's `[tissue]` phantom, measured by its
-    /// `[force_sensor]` (an ideal sensor when there is none). Error if the rig
-    /// has no `[tissue]`.
-    pub fn needle_insertion(&self, compensate_hysteresis: bool) -> Result<crate::needle::NeedleInsertion> {
-        let params = self.tissue.clone().ok_or_else(|| {
-            Error::input("tissue", "no [tissue] section in the rig", "a rig with a [tissue] section (e.g. desai2011) to simulate needle insertion")
-        })?;
-        crate::needle::NeedleInsertion::new(params, self.force_sensor.as_ref(), &self.piston_context(), compensate_hysteresis)
-    }
-
     /// The typed, validated `[hardware]` section (defaults for what is not given).
     pub fn hardware_settings(&self) -> Result<crate::hardware::HardwareSettings> {
         crate::hardware::HardwareSettings::from_table(&self.hardware, self.cylinder.stroke_m)
@@ -331,96 +320,6 @@ impl Rig {
 }
 
 
-
-// ---- Compiling the rig: the component modules take only their own
-// parameters; the rig builds them (they never see the whole rig). ----
-
-impl Plant {
-    /// Compiles a validated rig into plant constants.
-    pub fn new(rig: &Rig) -> Result<Plant> {
-        rig.validate()?;
-        let substeps = rig.substeps_per_tick();
-        let cascade = Cascade {
-            valve: LeadLag { pole_rad_s: rig.valve.pole_rad_s, hf_gain: rig.valve.hf_gain },
-            line: LeadLag { pole_rad_s: rig.line.pole_rad_s, hf_gain: rig.line.hf_gain },
-        };
-        let substep_decay = cascade.decay(1.0 / rig.simulation.substep_hz);
-        Ok(Plant {
-            lines: LineConstants { cascade, delay_s: rig.line.delay_s, substep_decay, atmospheric_pa: rig.supply.atmospheric_pa },
-            substep_decay,
-            mass_kg: rig.piston.mass_kg,
-            cap_area_m2: rig.cylinder.cap_area_m2,
-            rod_side_area_m2: rig.cylinder.rod_side_area_m2,
-            stroke_m: rig.cylinder.stroke_m,
-            nominal_pa: rig.nominal_gauge_pa(),
-            friction: FrictionLaw::from_rig(rig),
-            friction_position_m: rig.friction.position_m.clone(),
-            friction_scale: rig.friction.scale.clone(),
-            stick_velocity_m_s: rig.friction.stick_velocity_m_s,
-            friction_model: rig.friction.model,
-            bristle: Bristle { stiffness_n_per_m: rig.friction.bristle_stiffness_n_per_m, damping_n_s_per_m: rig.friction.bristle_damping_n_s_per_m },
-            breakaway_spread: rig.friction.breakaway_spread,
-            valve_deadband_pa: rig.valve.deadband_pa,
-            valve_hysteresis_pa: rig.valve.hysteresis_pa,
-            pressure_noise_pa: rig.supply.pressure_noise_pa,
-            seed: rig.simulation.seed,
-            cascade,
-            delay_s: rig.line.delay_s,
-            dt_s: 1.0 / rig.simulation.substep_hz,
-            substeps,
-            period_s: 1.0 / rig.control.rate_hz,
-            count_m: rig.encoder.count_m,
-            command_path: CommandPath::from_rig(rig),
-            initial_position_m: rig.piston.initial_position_m,
-            balanced_pa: rig.balanced_pressures_pa(),
-            line_model: rig.line.model,
-            line_params: rig.distributed_line_params(),
-            atmospheric_pa: rig.supply.atmospheric_pa,
-            cap_dead_volume_m3: rig.cylinder.cap_dead_volume_m3,
-            rod_dead_volume_m3: rig.cylinder.rod_dead_volume_m3,
-        })
-    }
-}
-
-impl FrictionLaw {
-    /// Eq. (9) with the rig's `[friction]` coefficients.
-    pub fn from_rig(rig: &Rig) -> Self {
-        let f = &rig.friction;
-        FrictionLaw {
-            coulomb_n: f.coulomb_n,
-            viscous_n_s_per_m: f.viscous_n_s_per_m,
-            stribeck_n: f.stribeck_n,
-            stribeck_velocity_m_s: f.stribeck_velocity_m_s,
-        }
-    }
-}
-
-impl AnalogOut {
-    /// The card's analog outputs as described by the rig.
-    pub fn from_rig(rig: &Rig) -> Self {
-        let max_code = (1u64 << rig.daq.ao_bits) as f64;
-        AnalogOut {
-            min_v: rig.daq.ao_min_v,
-            max_v: rig.daq.ao_max_v,
-            lsb_v: (rig.daq.ao_max_v - rig.daq.ao_min_v) / max_code,
-            max_code: (1u32 << rig.daq.ao_bits) - 1,
-        }
-    }
-}
-
-impl ValveMap {
-    /// The rig's valve command map (`valve.full_scale_v`, `valve.max_pressure_pa`).
-    pub fn from_rig(rig: &Rig) -> Self {
-        ValveMap { full_scale_v: rig.valve.full_scale_v, max_pressure_pa: rig.valve.max_pressure_pa }
-    }
-}
-
-impl CommandPath {
-    /// The rig's valve range and DAQ analog output.
-    pub fn from_rig(rig: &Rig) -> Self {
-        CommandPath { valve: ValveMap::from_rig(rig), ao: AnalogOut::from_rig(rig) }
-    }
-}
 
 #[cfg(test)]
 mod tests {

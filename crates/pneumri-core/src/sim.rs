@@ -11,7 +11,7 @@ use rayon::prelude::*;
 use crate::controller::{Controller, ControllerConfig, Measurement};
 use crate::error::Result;
 use crate::metrics::{run_metrics, RunMetrics};
-use crate::plant::{Plant, PlantState};
+use crate::model::{Data, Model};
 use crate::profile::Profile;
 use crate::rig::Rig;
 use crate::step;
@@ -108,6 +108,7 @@ impl Sample {
 }
 
 pub use crate::external::ExternalForce;
+pub use crate::needle::NeedleInsertion;
 
 /// The result of one simulation.
 #[derive(Debug, Clone)]
@@ -120,14 +121,16 @@ pub struct RunResult {
     pub simulated_s: f64,
 }
 
-/// Simulates `controller` on `rig` over `profile`.
+/// Simulates `controller` on `rig` over `profile`; with `needle`, the needle
+/// meets the rig's phantom from the needle's current state (which the run
+/// advances).
 pub fn simulate(
     rig: &Rig,
     controller: &mut dyn Controller,
     profile: &Profile,
-    external: Option<&mut dyn ExternalForce>,
+    needle: Option<&mut NeedleInsertion>,
 ) -> Result<RunResult> {
-    simulate_with(rig, controller, profile, external, true)
+    simulate_with(rig, controller, profile, needle, true)
 }
 
 /// As `simulate`; `record = false` keeps only the metrics' inputs.
@@ -135,12 +138,34 @@ pub fn simulate_with(
     rig: &Rig,
     controller: &mut dyn Controller,
     profile: &Profile,
-    mut external: Option<&mut dyn ExternalForce>,
+    needle: Option<&mut NeedleInsertion>,
     record: bool,
 ) -> Result<RunResult> {
-    let plant = Plant::new(rig)?;
+    let mut model = Model::compile(rig)?;
+    let mut data = model.initial_data();
+    let Some(needle) = needle else {
+        return simulate_model(&model, &mut data, controller, profile, record);
+    };
+    model.needle = Some(needle.model.clone());
+    data.needle = Some(needle.state.clone());
+    let result = simulate_model(&model, &mut data, controller, profile, record);
+    if let Some(state) = data.needle {
+        needle.state = state;
+    }
+    result
+}
+
+/// Simulates `controller` on a compiled `model` over `profile`, from `data`
+/// (usually `model.initial_data()`), which the run advances.
+pub fn simulate_model(
+    model: &Model,
+    data: &mut Data,
+    controller: &mut dyn Controller,
+    profile: &Profile,
+    record: bool,
+) -> Result<RunResult> {
+    let plant = &model.plant;
     profile.check_within(plant.stroke_m)?;
-    let mut state = plant.initial_state();
     let ticks = (profile.end_s / plant.period_s).floor() as usize + 1;
     let mut samples = Vec::with_capacity(if record { ticks } else { 0 });
     let mut t_all = Vec::with_capacity(ticks);
@@ -149,14 +174,14 @@ pub fn simulate_with(
     controller.reset();
     for k in 0..ticks {
         let t = k as f64 * plant.period_s;
-        let sample = tick(&plant, &mut state, controller, profile, &mut external, t)?;
+        let sample = tick(model, data, controller, profile, t)?;
         t_all.push(t);
         x_all.push(sample.position_m);
         x_true_all.push(sample.position_true_m);
         if record {
             samples.push(sample);
         }
-        step::advance(&plant, &mut state, external.as_deref_mut());
+        step::advance(model, data);
     }
     let metrics = run_metrics(&t_all, &x_all, Some(&x_true_all), &profile.segments(), plant.count_m);
     Ok(RunResult { samples, metrics, simulated_s: (ticks - 1) as f64 * plant.period_s })
@@ -164,15 +189,8 @@ pub fn simulate_with(
 
 /// One control tick: sense, control, actuate. Returns the recorded sample.
 #[inline]
-fn tick(
-    plant: &Plant,
-    state: &mut PlantState,
-    controller: &mut dyn Controller,
-    profile: &Profile,
-    external: &mut Option<&mut dyn ExternalForce>,
-    t: f64,
-) -> Result<Sample> {
-    let sensed = step::sense(plant, state, external.as_deref_mut());
+fn tick(model: &Model, data: &mut Data, controller: &mut dyn Controller, profile: &Profile, t: f64) -> Result<Sample> {
+    let sensed = step::sense(model, data);
     let setpoint = profile.setpoint_at(t);
     let m = Measurement { t_s: t, setpoint_m: setpoint, position_m: sensed.position_m, external_force_n: sensed.force_measured_n };
     let u = controller.update(&m);
@@ -180,7 +198,9 @@ fn tick(
         // a controller fault (e.g. its observer's command queue overflowed): stop, as the supervisor would
         return Err(crate::error::Error::Fault(format!("controller output at t = {t} s is {u}; allowed: a finite pressure deviation in Pa")));
     }
+    let plant = &model.plant;
     let cmd = step::actuate(&plant.command_path, plant.nominal_pa, u);
+    let state = &mut data.plant;
     let sample = Sample {
         t_s: t,
         setpoint_m: setpoint,

@@ -9,8 +9,9 @@
 //! ```text
 //! sense     x_meas = counts(x(t_k)) · count_m          encoder sample at t_k
 //!           F_meas = sensor reading of the external force at t_k (NaN when
-//!                    there is none); the force itself is the one evaluated
-//!                    at the end of the last substep
+//!                    there is none): frame hysteresis, noise, volt map, AI
+//!                    code, inverse volt map (and compensation); the force
+//!                    itself is the one evaluated at the end of the last substep
 //!           P1, P2 = chamber pressures at t_k           (simulated plants, sensors)
 //! control   x_d = profile.setpoint_at(t_k); u_k = controller.update(t_k, x_d, x_meas, F_meas)
 //! actuate   P1c, P2c = DAQ(Pn + u_k), DAQ(Pn − u_k)     valve range, AO code, volts
@@ -21,6 +22,11 @@
 //!                                                       advance exactly; piston integrates
 //! ```
 //!
+//! The functions read a compiled `model::Model` and advance the run's
+//! `model::Data`; `sense_plant` / `advance_plant` do the same on the parts (a
+//! plant, its state, the needle with its state) for a caller that holds them
+//! apart, as the virtual rig does.
+//!
 //! `simulate` records the sample of tick k between actuate and advance
 //! (everything at t_k, and the command just computed). The real-time loop
 //! senses through a `Hardware` backend and supervises between the stages; the
@@ -28,8 +34,9 @@
 //! period at a time. Nothing here reads a clock or allocates.
 
 use crate::daq::CommandPath;
+use crate::model::{Data, Model};
+use crate::needle::{NeedleModel, NeedleState};
 use crate::plant::{Plant, PlantState};
-use crate::external::ExternalForce;
 
 /// What a tick senses of the plant at t_k.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -42,25 +49,34 @@ pub struct Sensed {
     pub force_measured_n: f64,
     /// the sensor's reading before any compensation (NaN: no sensor) [N]
     pub force_raw_n: f64,
+    /// the force sensor's voltage as the DAQ's analog input delivers it (NaN: no sensor) [V]
+    pub force_volts: f64,
     /// chamber pressures (P1, P2), gauge [Pa]
     pub chamber_pa: [f64; 2],
 }
 
-/// Senses the plant at its current time: encoder, force sensor (one reading:
-/// the sensor model's memory and noise advance), chamber pressures.
+/// Senses the run at its current time: encoder, force sensor (one reading:
+/// the sensor's memory and noise advance), chamber pressures.
 #[inline]
-pub fn sense(plant: &Plant, state: &PlantState, external: Option<&mut (dyn ExternalForce + '_)>) -> Sensed {
+pub fn sense(model: &Model, data: &mut Data) -> Sensed {
+    let needle = model.needle.as_ref().zip(data.needle.as_mut());
+    sense_plant(&model.plant, &data.plant, needle)
+}
+
+/// `sense` on the parts: a plant, its state and the needle with its state
+/// (None: no external force, no sensor).
+#[inline]
+pub fn sense_plant(plant: &Plant, state: &PlantState, needle: Option<(&NeedleModel, &mut NeedleState)>) -> Sensed {
     let counts = plant.encoder_counts(state);
-    let (force_measured_n, force_raw_n) = match external {
-        Some(ext) => {
-            let measured = ext.measure(state.t_s, state.external_force_n);
-            let raw = ext.raw_reading();
-            (measured, if raw.is_nan() { measured } else { raw })
+    let (force_measured_n, force_raw_n, force_volts) = match needle {
+        Some((n, st)) => {
+            let measured = n.sensor.read(&mut st.sensor, state.external_force_n);
+            (measured, st.sensor.last_raw_n, st.sensor.last_volts)
         }
-        None => (f64::NAN, f64::NAN),
+        None => (f64::NAN, f64::NAN, f64::NAN),
     };
     let (p1, p2) = plant.chamber_pressures(state);
-    Sensed { counts, position_m: counts as f64 * plant.count_m, force_measured_n, force_raw_n, chamber_pa: [p1, p2] }
+    Sensed { counts, position_m: counts as f64 * plant.count_m, force_measured_n, force_raw_n, force_volts, chamber_pa: [p1, p2] }
 }
 
 /// The valve commands as the DAQ realises them.
@@ -86,14 +102,21 @@ pub fn actuate(path: &CommandPath, nominal_pa: f64, u_pa: f64) -> Actuation {
     actuate_pressures(path, nominal_pa + u_pa, nominal_pa - u_pa)
 }
 
-/// Advances the plant by one control period under the commands it holds; the
-/// external force follows the piston after every substep.
+/// Advances the run by one control period under the commands the plant
+/// holds; the needle's force follows the piston after every substep.
 #[inline]
-pub fn advance(plant: &Plant, state: &mut PlantState, mut external: Option<&mut (dyn ExternalForce + '_)>) {
+pub fn advance(model: &Model, data: &mut Data) {
+    let needle = model.needle.as_ref().zip(data.needle.as_mut());
+    advance_plant(&model.plant, &mut data.plant, needle)
+}
+
+/// `advance` on the parts (see `sense_plant`).
+#[inline]
+pub fn advance_plant(plant: &Plant, state: &mut PlantState, mut needle: Option<(&NeedleModel, &mut NeedleState)>) {
     for _ in 0..plant.substeps {
         plant.step(state);
-        if let Some(ext) = external.as_mut() {
-            state.external_force_n = ext.force(state.t_s, state.piston.x_m, state.piston.v_m_s);
+        if let Some((n, st)) = needle.as_mut() {
+            state.external_force_n = n.tissue.force(&mut st.tissue, state.piston.x_m, state.piston.v_m_s);
         }
     }
 }

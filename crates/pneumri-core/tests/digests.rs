@@ -2,7 +2,7 @@
 //! every f64 of every Sample of the Fig. 6 run of each built-in controller on
 //! both line models, and of the needle-insertion run with tissue and sensor.
 
-use pneumri_core::sim::{simulate, ExternalForce, Sample};
+use pneumri_core::sim::{simulate, Sample};
 use pneumri_core::{ControllerConfig, Profile, Rig};
 
 /// FNV-1a (64 bit) over the little-endian bytes of every value of every sample.
@@ -28,8 +28,7 @@ fn run(rig: &Rig, controller: &str, profile: &Profile, tissue: bool) -> u64 {
     let cfg = ControllerConfig::builtin(controller).unwrap().unwrap();
     let mut c = cfg.build(rig);
     let mut needle = if tissue { Some(rig.needle_insertion(true).unwrap()) } else { None };
-    let external = needle.as_mut().map(|n| n as &mut dyn ExternalForce);
-    let r = simulate(rig, c.as_mut(), profile, external).unwrap();
+    let r = simulate(rig, c.as_mut(), profile, needle.as_mut()).unwrap();
     digest(&r.samples)
 }
 
@@ -40,7 +39,12 @@ const FOPTD_FIG6: &[(&str, u64)] =
     &[("smc1", 0x711dceb838777d06), ("smc2", 0x590ffd5f1adc7346), ("smc3", 0xe2898bc81a348725), ("pid", 0x7c88f1c8c14ee552)];
 const DISTRIBUTED_FIG6: &[(&str, u64)] =
     &[("smc1", 0x53605bd1ec4072d6), ("smc2", 0x1c629962bec25668), ("smc3", 0x5d6cec7bc89cd8d1), ("pid", 0xde32dc55e8dc0350)];
-const INSERTION_SMC1: u64 = 0x9acc8e5baf3e54e4;
+// The insertion run's digest changed once, deliberately (issue 10, item 6: one
+// force sensor model): the simulated reading now passes the volt map and the
+// DAQ's 14-bit analog input, so it equals what the loop reads off the card.
+// With the quantization taken out the trace is the pre-refactor one
+// (0x9acc8e5baf3e54e4), bit for bit.
+const INSERTION_SMC1: u64 = 0x969bd716a6c680bb;
 
 #[test]
 fn fig6_traces_are_bit_identical_to_the_pre_refactor_ones_on_the_foptd_line() {

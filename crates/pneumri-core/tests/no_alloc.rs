@@ -58,14 +58,14 @@ fn fig6_allocations(rig: &Rig, controller: &str) -> (u64, u64) {
     let (mut in_update, mut in_advance) = (0, 0);
     for k in 0..ticks {
         let t = k as f64 * plant.period_s;
-        let sensed = step::sense(&plant, &state, None);
+        let sensed = step::sense_plant(&plant, &state, None);
         let m = Measurement { t_s: t, setpoint_m: profile.setpoint_at(t), position_m: sensed.position_m, external_force_n: f64::NAN };
         let (u, n) = allocations(|| c.update(&m));
         in_update += n;
         let cmd = step::actuate(&plant.command_path, plant.nominal_pa, u);
         let ((), n) = allocations(|| {
             plant.set_commands(&mut state, cmd.valve_pa[0], cmd.valve_pa[1]).unwrap();
-            step::advance(&plant, &mut state, None);
+            step::advance_plant(&plant, &mut state, None);
         });
         in_advance += n;
     }
@@ -109,13 +109,13 @@ fn an_observer_with_a_longer_model_delay_does_not_allocate_either() {
     let mut total = 0;
     for k in 0..(10.0 / plant.period_s) as usize {
         let t = k as f64 * plant.period_s;
-        let sensed = step::sense(&plant, &state, None);
+        let sensed = step::sense_plant(&plant, &state, None);
         let m = Measurement { t_s: t, setpoint_m: profile.setpoint_at(t), position_m: sensed.position_m, external_force_n: f64::NAN };
         let (u, n) = allocations(|| c.update(&m));
         total += n;
         let cmd = step::actuate(&plant.command_path, plant.nominal_pa, u);
         plant.set_commands(&mut state, cmd.valve_pa[0], cmd.valve_pa[1]).unwrap();
-        step::advance(&plant, &mut state, None);
+        step::advance_plant(&plant, &mut state, None);
     }
     assert_eq!(total, 0);
 }

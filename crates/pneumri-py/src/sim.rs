@@ -311,8 +311,7 @@ fn simulate<'py>(
         let (rig, profile) = (&rig.inner, &profile.inner);
         py.detach(|| {
             let mut c = cfg.build(&design);
-            let external = needle.as_mut().map(|n| n as &mut dyn sim::ExternalForce);
-            sim::simulate(rig, c.as_mut(), profile, external)
+            sim::simulate(rig, c.as_mut(), profile, needle.as_mut())
         })
         .py()?
     } else {
@@ -329,8 +328,7 @@ fn simulate<'py>(
             )));
         }
         let mut c = PyController { obj: controller.clone().unbind(), error: None };
-        let external = needle.as_mut().map(|n| n as &mut dyn sim::ExternalForce);
-        let r = sim::simulate(&rig.inner, &mut c, &profile.inner, external).py()?;
+        let r = sim::simulate(&rig.inner, &mut c, &profile.inner, needle.as_mut()).py()?;
         if let Some(e) = c.error.take() {
             return Err(e);
         }

@@ -24,13 +24,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use pneumri_core::daq::{unwrap_counter, wrap_counter, ValveMap};
-use pneumri_core::needle::NeedleInsertion;
-use pneumri_core::sim::ExternalForce;
+use pneumri_core::needle::{ForceSensorModel, NeedleInsertion};
 use pneumri_core::step;
-use pneumri_core::{Plant, PlantState, Rig};
+use pneumri_core::{Model, Plant, PlantState, Rig};
 
 use crate::clock::now_ns;
-use crate::config::ForceSettings;
 use crate::hardware::{Commands, Hardware, Readings, Status};
 use crate::protocol::{fault, kind, Reply, Request, REPLY_LEN, REQUEST_LEN};
 use crate::RtError;
@@ -66,7 +64,8 @@ pub struct VirtualRig {
     state: PlantState,
     socket: UdpSocket,
     valve: ValveMap,
-    force: ForceSettings,
+    /// the force sensor without the needle (its volt map and AI quantization)
+    sensor: ForceSensorModel,
     counter_bits: u32,
     /// wall-clock time of the plant's t = 0: the first READ after a RESET (None before it)
     start_ns: Option<i64>,
@@ -85,8 +84,8 @@ pub struct VirtualRig {
     needle_initial: Option<NeedleInsertion>,
     /// the needle and phantom of the current run
     needle: Option<NeedleInsertion>,
-    /// the force sensor's last reading [N] (replies other than READ repeat it)
-    last_force_n: f64,
+    /// the force sensor's last voltage as the DAQ delivers it [V] (replies other than READ repeat it)
+    last_force_v: f64,
     /// one control period per WRITE instead of the wall clock
     lockstep: bool,
 }
@@ -95,15 +94,17 @@ impl VirtualRig {
     /// Binds the rig to `address` ("127.0.0.1:0" picks a free port).
     pub fn bind(rig: &Rig, address: &str) -> Result<VirtualRig, RtError> {
         let settings = crate::RtSettings::from_rig(rig)?;
-        let plant = Plant::new(rig)?;
+        let model = Model::compile(rig)?;
+        let plant = model.plant;
         let socket = UdpSocket::bind(address)
             .map_err(|e| RtError::Input(format!("--address: got \"{address}\"; allowed: a free local UDP address host:port ({e})")))?;
         socket.set_read_timeout(Some(Duration::from_millis(50))).map_err(|e| RtError::Io(e.to_string()))?;
         let state = plant.initial_state();
         let last_counts = plant.encoder_counts(&state);
+        let last_force_v = model.force_sensor.volts(state.external_force_n);
         Ok(VirtualRig {
             valve: ValveMap::from_rig(rig),
-            force: settings.force,
+            sensor: model.force_sensor,
             counter_bits: rig.encoder.counter_bits,
             plant,
             state,
@@ -119,7 +120,7 @@ impl VirtualRig {
             parent_pid: None,
             needle_initial: None,
             needle: None,
-            last_force_n: 0.0,
+            last_force_v,
             lockstep: false,
         })
     }
@@ -162,7 +163,7 @@ impl VirtualRig {
         self.last_counts = self.plant.encoder_counts(&self.state);
         self.valve_monitors.reset(self.balanced_pa, 0.0);
         self.needle = self.needle_initial.clone();
-        self.last_force_n = 0.0;
+        self.last_force_v = self.sensor.volts(self.state.external_force_n);
     }
 
     /// Advances the plant to the wall-clock time in whole control periods;
@@ -186,7 +187,7 @@ impl VirtualRig {
     /// One control period of the plant under the commands it holds (`step::advance`).
     fn advance_one_period(&mut self) {
         let (plant, state) = (&self.plant, &mut self.state);
-        step::advance(plant, state, self.needle.as_mut().map(|n| n as &mut dyn ExternalForce));
+        step::advance_plant(plant, state, self.needle.as_mut().map(|n| (&n.model, &mut n.state)));
     }
 
     /// Applies the planned faults whose plant time has come.
@@ -224,10 +225,10 @@ impl VirtualRig {
         // (its memory and noise advance), as `step::sense` does in `simulate`
         if kind == kind::READ && self.needle.is_some() {
             let (plant, state) = (&self.plant, &self.state);
-            let sensed = step::sense(plant, state, self.needle.as_mut().map(|n| n as &mut dyn ExternalForce));
-            self.last_force_n = sensed.force_measured_n;
+            let sensed = step::sense_plant(plant, state, self.needle.as_mut().map(|n| (&n.model, &mut n.state)));
+            self.last_force_v = sensed.force_volts;
         } else if self.needle.is_none() {
-            self.last_force_n = self.state.external_force_n;
+            self.last_force_v = self.sensor.volts(self.state.external_force_n);
         }
         let mut counts = self.plant.encoder_counts(&self.state) + self.active.offset_counts;
         if let Some(c) = self.active.frozen {
@@ -244,7 +245,7 @@ impl VirtualRig {
         let force_v = if self.active.nonfinite_force {
             f64::NAN
         } else {
-            self.force.volts(self.last_force_n)
+            self.last_force_v
         };
         Reply {
             kind,

@@ -6,7 +6,7 @@
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 
-use pneumri_core::sim::{simulate, ExternalForce};
+use pneumri_core::sim::simulate;
 use pneumri_core::{ControllerConfig, Profile, Rig};
 use pneumri_rt::config::Backend;
 use pneumri_rt::virtual_rig::VirtualRig;
@@ -32,7 +32,7 @@ fn compare(rig: &Rig, controller: &str, profile: &Profile, tissue: bool) -> (Vec
     let mut c = cfg.build(rig);
     // the virtual rig's sensor reports the raw reading: simulate the same sensor
     let mut needle = if tissue { Some(rig.needle_insertion(false).unwrap()) } else { None };
-    let sim = simulate(rig, c.as_mut(), profile, needle.as_mut().map(|n| n as &mut dyn ExternalForce)).unwrap();
+    let sim = simulate(rig, c.as_mut(), profile, needle.as_mut()).unwrap();
 
     let mut server = VirtualRig::bind(rig, "127.0.0.1:0").unwrap();
     server.set_lockstep(true);
