@@ -122,6 +122,14 @@ class ModifiedPlayHysteresis:
 
 def play_outputs(x: npt.ArrayLike, thresholds: npt.ArrayLike, initial_state: npt.ArrayLike | None = ...) -> npt.NDArray[np.float64]: ...
 
+def force_sensor_read(rig: Rig, force: npt.NDArray[np.float64]) -> dict[str, npt.NDArray[np.float64]]:
+    """The rig's force sensor over true forces [N], from rest: ``volts`` (what the DAQ delivers), ``raw`` (inverse volt map), ``compensated`` (exact PI inverse)."""
+    ...
+
+def force_sensor_compensate(rig: Rig, raw: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Raw readings [N] compensated with the exact PI inverse of the rig's frame hysteresis, from rest."""
+    ...
+
 class VirtualRig:
     """The simulated plant served over loopback UDP (`pneumri virtual-rig`)."""
     def __init__(self, rig: Rig, address: str, lockstep: bool = ..., tissue: bool = ...) -> None: ...

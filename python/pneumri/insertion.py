@@ -22,20 +22,16 @@ def compensated_force(trace, rig, compensate_hysteresis: bool) -> np.ndarray:
     """The hysteresis-compensated sensor reading of `trace` [N].
 
     When the run compensated in the loop it is what the controller got
-    (``force_measured``); otherwise the exact PI inverse of the rig's
-    ``[force_sensor]`` frame model applied to the raw reading (the same
-    computation, from the same unloaded state).
+    (``force_measured``); otherwise the rig's force sensor model compensates
+    the raw reading (the core's exact PI inverse of the ``[force_sensor]``
+    frame, from the same unloaded state: the same computation as in the loop).
     """
     if compensate_hysteresis:
         return np.asarray(trace["force_measured"], dtype=float)
-    raw = np.asarray(trace["force_raw"], dtype=float)
-    doc = rig.to_dict().get("force_sensor")
-    if doc is None:
-        return raw
-    from pneumri.force import PrandtlIshlinskii
+    from pneumri import _core
 
-    frame = PrandtlIshlinskii(thresholds=doc["thresholds_n"], weights=doc["weights"], initial_state=None)
-    return np.asarray(frame.inverse().apply(raw), dtype=float)
+    raw = np.ascontiguousarray(trace["force_raw"], dtype=float)
+    return np.asarray(_core.force_sensor_compensate(rig._rig, raw), dtype=float)
 
 
 def insertion_window(*traces) -> tuple[float, float]:

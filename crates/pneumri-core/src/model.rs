@@ -12,10 +12,10 @@
 //! play operators and its noise generator). The tick (`step`) reads a
 //! `Model` and advances a `Data`; a run starts from `Model::initial_data`.
 
-use crate::controller::PlantKnowledge;
+use crate::controller::{Controller, ControllerConfig, PlantKnowledge};
 use crate::daq::{AnalogIn, AnalogOut, CommandPath, ValveMap};
 use crate::error::{Error, Result};
-use crate::friction::{Bristle, FrictionLaw};
+use crate::friction::{Bristle, Friction, FrictionLaw};
 use crate::hardware::HardwareSettings;
 use crate::line::LineConstants;
 use crate::needle::{ForceSensorModel, NeedleInsertion, NeedleModel, NeedleState, PistonContext};
@@ -39,6 +39,8 @@ pub struct Model {
     pub hardware: HardwareSettings,
     /// what a controller built for this rig knows of its plant
     pub knowledge: PlantKnowledge,
+    /// the rig's friction (eq. 9 and its position map), as a controller may know it
+    pub friction: Friction,
     /// the rig's `[tissue]`, for `with_needle`
     tissue: Option<crate::needle::TissueParams>,
 }
@@ -73,7 +75,8 @@ impl Model {
             force_sensor,
             needle: None,
             hardware,
-            knowledge: PlantKnowledge::from_rig(rig),
+            knowledge: compile_knowledge(rig),
+            friction: rig.friction.clone(),
             tissue: rig.tissue.clone(),
         })
     }
@@ -95,6 +98,11 @@ impl Model {
     pub fn with_needle(mut self, compensate_hysteresis: bool) -> Result<Model> {
         self.needle = Some(self.needle_model(compensate_hysteresis)?);
         Ok(self)
+    }
+
+    /// The controller `cfg` built for this model's plant.
+    pub fn build_controller(&self, cfg: &ControllerConfig) -> Box<dyn Controller> {
+        cfg.build_for(self.knowledge, &self.friction, self.plant.count_m)
     }
 
     /// The data at t = 0: the plant at rest at its initial position, an intact
@@ -153,6 +161,21 @@ fn compile_plant(rig: &Rig) -> Plant {
     }
 }
 
+/// What a controller knows of a rig's plant.
+fn compile_knowledge(rig: &Rig) -> PlantKnowledge {
+    PlantKnowledge {
+        mass_kg: rig.piston.mass_kg,
+        control_area_m2: rig.control_area_m2(),
+        rod_bias_force_n: rig.rod_bias_force_n(),
+        period_s: 1.0 / rig.control.rate_hz,
+        cascade: Cascade {
+            valve: LeadLag { pole_rad_s: rig.valve.pole_rad_s, hf_gain: rig.valve.hf_gain },
+            line: LeadLag { pole_rad_s: rig.line.pole_rad_s, hf_gain: rig.line.hf_gain },
+        },
+        line_delay_s: rig.line.delay_s,
+    }
+}
+
 /// The valve range and the card's analog output of a rig.
 fn compile_command_path(rig: &Rig) -> CommandPath {
     CommandPath {
@@ -185,10 +208,102 @@ impl ValveMap {
     }
 }
 
+impl PlantKnowledge {
+    /// What a controller knows of `rig`'s plant (`Model::knowledge`).
+    pub fn from_rig(rig: &Rig) -> Self {
+        compile_knowledge(rig)
+    }
+}
+
+impl ControllerConfig {
+    /// The controller for a rig (`Model::build_controller`, without checking the rig again).
+    pub fn build(&self, rig: &Rig) -> Box<dyn Controller> {
+        self.build_for(compile_knowledge(rig), &rig.friction, rig.encoder.count_m)
+    }
+}
+
 impl Rig {
     /// The needle meeting this rig's `[tissue]` phantom, with its own state
     /// (`Model::needle_model`). Error if the rig has no `[tissue]`.
     pub fn needle_insertion(&self, compensate_hysteresis: bool) -> Result<NeedleInsertion> {
         Ok(NeedleInsertion::new(Model::compile(self)?.needle_model(compensate_hysteresis)?))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::controller::ControllerConfig;
+    use crate::profile::Profile;
+    use crate::sim::{simulate, simulate_model};
+
+    fn desai(overrides: &[(&str, &str)]) -> Rig {
+        let o: Vec<(String, String)> = overrides.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
+        Rig::builtin("desai2011", &o).unwrap().unwrap()
+    }
+
+    #[test]
+    fn the_model_holds_no_run_state_all_of_it_is_in_data() {
+        // the same compiled model, run twice from fresh data, gives the same
+        // trace bit for bit; the data a run leaves behind is not the initial one
+        let rig = desai(&[]);
+        let model = Model::compile(&rig).unwrap().with_needle(true).unwrap();
+        let cfg = ControllerConfig::builtin("smc1").unwrap().unwrap();
+        let profile = Profile::insertion();
+        let run = |data: &mut Data| {
+            let mut c = cfg.build(&rig);
+            simulate_model(&model, data, c.as_mut(), &profile, true).unwrap().samples
+        };
+        let mut first = model.initial_data();
+        let a = run(&mut first);
+        let b = run(&mut model.initial_data());
+        assert!(a.iter().zip(&b).all(|(x, y)| x.values().map(f64::to_bits) == y.values().map(f64::to_bits)));
+        let needle = first.needle.as_ref().unwrap();
+        assert!(needle.tissue.punctured, "the run punctured the phantom, in its data");
+        assert!(first.t_s() > 0.0 && first.plant.substep > 0);
+        assert!(!model.initial_data().needle.unwrap().tissue.punctured);
+        // and `simulate` of the rig is the compiled model's run
+        let mut c = cfg.build(&rig);
+        let mut n = rig.needle_insertion(true).unwrap();
+        let s = simulate(&rig, c.as_mut(), &profile, Some(&mut n)).unwrap().samples;
+        assert!(a.iter().zip(&s).all(|(x, y)| x.values().map(f64::to_bits) == y.values().map(f64::to_bits)));
+        assert_eq!(n.state, *needle, "simulate hands the needle's final state back");
+    }
+
+    #[test]
+    fn compile_checks_across_sections_and_a_needle_needs_a_phantom() {
+        let mut rig = desai(&[]);
+        rig.simulation.substep_hz = 750.0; // not a multiple of the 500 Hz control rate
+        let err = Model::compile(&rig).unwrap_err().to_string();
+        assert!(err.contains("simulation.substep_hz") && err.contains("750"), "{err}");
+        let mut rig = desai(&[]);
+        rig.tissue = None;
+        let err = Model::compile(&rig).unwrap().with_needle(true).unwrap_err().to_string();
+        assert!(err.contains("tissue"), "{err}");
+    }
+
+    #[test]
+    fn the_force_sensor_reads_through_the_volt_map_and_the_analog_input() {
+        // 14 bits over ±10 V at 0.5 N/V: a code is 0.5 · 20/16384 N = 0.61 mN
+        let rig = desai(&[("hardware.force.n_per_v", "0.5"), ("hardware.force.offset_v", "1.0"), ("force_sensor.noise_std_n", "0.0")]);
+        let model = Model::compile(&rig).unwrap();
+        let s = &model.force_sensor;
+        let lsb = 20.0 / 16384.0;
+        let mut st = s.initial_state();
+        let code_of = |v: f64| (v + 10.0) / lsb;
+        let half_code_n = 0.5 * lsb * 0.5;
+        // at rest and unloaded the frame reads 0 N: 1 V out, rounded to a code of the card
+        let f0 = s.read(&mut st, 0.0);
+        assert!((st.last_volts - 1.0).abs() <= 0.5 * lsb && f0.abs() <= half_code_n + 1e-15, "{} V, {f0} N", st.last_volts);
+        assert_eq!(code_of(st.last_volts), code_of(st.last_volts).round());
+        // −1 N on a frame at rest: each play operator of threshold r gives −1 + r,
+        // so the frame reads Σ w_i (r_i − 1)
+        let p = rig.force_sensor.as_ref().unwrap();
+        let frame: f64 = p.weights.iter().zip(&p.thresholds_n).map(|(w, r)| w * (r - 1.0)).sum();
+        let raw = s.read(&mut st, -1.0);
+        assert!((raw - frame).abs() <= half_code_n + 1e-12, "{raw} vs {frame}");
+        assert_eq!(raw, (st.last_volts - 1.0) * 0.5, "the raw reading is the inverse volt map of the card's volts");
+        let code = code_of(st.last_volts);
+        assert!((code - code.round()).abs() < 1e-9, "a card code: {code}");
     }
 }

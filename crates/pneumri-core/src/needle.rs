@@ -409,6 +409,13 @@ impl ForceSensorModel {
         self.ai.quantize(self.volt_map.volts(reading_n))
     }
 
+    /// The compensated reading for a raw one: the frame's exact PI inverse,
+    /// continued from the state (from rest at zero force at the start) [N].
+    #[inline]
+    pub fn compensate_reading(&self, st: &mut ForceSensorState, raw_n: f64) -> f64 {
+        st.compensator.step(raw_n).expect("finite reading")
+    }
+
     /// One reading of `true_force_n`: the reading the controller gets
     /// (compensated or raw); the volts, the raw and the compensated reading
     /// are kept in the state.
@@ -425,7 +432,7 @@ impl ForceSensorModel {
         st.last_volts = self.volts(frame + noise);
         let raw = self.volt_map.newtons(st.last_volts);
         st.last_raw_n = raw;
-        st.last_compensated_n = st.compensator.step(raw).expect("finite reading");
+        st.last_compensated_n = self.compensate_reading(st, raw);
         if self.compensate {
             st.last_compensated_n
         } else {

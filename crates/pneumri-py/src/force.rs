@@ -4,10 +4,13 @@
 
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1};
 use pyo3::prelude::*;
+use pyo3::types::PyDict;
 
 use pneumri_core::hysteresis::{self, DeadZones, ModifiedPlayHysteresis, PlayHysteresis};
+use pneumri_core::Model;
 
-use crate::errors::ToPyResult;
+use crate::errors::{input_error, ToPyResult};
+use crate::sim::PyRig;
 
 /// The samples of a 1-D float64 array (copied only if it is not contiguous).
 fn samples(x: &PyReadonlyArray1<'_, f64>) -> Vec<f64> {
@@ -210,10 +213,59 @@ fn play_outputs<'py>(
     PyArray1::from_vec(py, out.py()?).reshape([x.len(), n])
 }
 
+/// The rig's force sensor (`[force_sensor]` frame hysteresis and noise,
+/// `[hardware.force]` volt map, `[daq]` analog input) over true forces `force`
+/// [N], from rest: a dict of arrays `volts` (what the DAQ delivers), `raw` (its
+/// inverse volt map, the loop's reading) and `compensated` (the exact PI
+/// inverse of the frame applied to `raw`).
+#[pyfunction]
+fn force_sensor_read<'py>(py: Python<'py>, rig: &PyRig, force: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyDict>> {
+    let force = samples(&force);
+    if let Some(k) = force.iter().position(|f| !f.is_finite()) {
+        return Err(input_error(format!("force[{k}]: got {}; allowed: a finite force in N", force[k])));
+    }
+    let sensor = Model::compile(&rig.inner).py()?.force_sensor;
+    let (volts, raw, compensated) = py.detach(|| {
+        let mut st = sensor.initial_state();
+        let (mut volts, mut raw, mut compensated) = (Vec::with_capacity(force.len()), Vec::with_capacity(force.len()), Vec::with_capacity(force.len()));
+        for &f in &force {
+            sensor.read(&mut st, f);
+            volts.push(st.last_volts);
+            raw.push(st.last_raw_n);
+            compensated.push(st.last_compensated_n);
+        }
+        (volts, raw, compensated)
+    });
+    let d = PyDict::new(py);
+    d.set_item("volts", PyArray1::from_vec(py, volts))?;
+    d.set_item("raw", PyArray1::from_vec(py, raw))?;
+    d.set_item("compensated", PyArray1::from_vec(py, compensated))?;
+    Ok(d)
+}
+
+/// Raw readings `raw` [N] of the rig's force sensor, compensated with the exact
+/// PI inverse of its frame hysteresis from rest (as the simulation compensates
+/// in the loop); without `[force_sensor]` the frame is ideal and `raw` is returned.
+#[pyfunction]
+fn force_sensor_compensate<'py>(py: Python<'py>, rig: &PyRig, raw: PyReadonlyArray1<'py, f64>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let raw = samples(&raw);
+    if let Some(k) = raw.iter().position(|f| !f.is_finite()) {
+        return Err(input_error(format!("raw[{k}]: got {}; allowed: a finite reading in N", raw[k])));
+    }
+    let sensor = Model::compile(&rig.inner).py()?.force_sensor;
+    let out = py.detach(|| {
+        let mut st = sensor.initial_state();
+        raw.iter().map(|&r| sensor.compensate_reading(&mut st, r)).collect::<Vec<f64>>()
+    });
+    Ok(PyArray1::from_vec(py, out))
+}
+
 /// Adds the force-sensing classes and functions to `pneumri._core`.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyPlayHysteresis>()?;
     m.add_class::<PyModifiedPlayHysteresis>()?;
     m.add_function(wrap_pyfunction!(play_outputs, m)?)?;
+    m.add_function(wrap_pyfunction!(force_sensor_read, m)?)?;
+    m.add_function(wrap_pyfunction!(force_sensor_compensate, m)?)?;
     Ok(())
 }

@@ -1,6 +1,7 @@
 //! Controller files: the shared estimator settings, the law choice, validation with named fields and limits, the built-in controllers, and `build`.
 
 use super::*;
+use crate::friction::Friction;
 
 /// The settings every controller shares: its velocity estimate and whether
 /// the measured external force enters the feed-forward. In a controller file
@@ -256,16 +257,17 @@ impl ControllerConfig {
         toml::to_string(&table).expect("serializes")
     }
 
-    /// The controller for a rig.
-    pub fn build(&self, rig: &Rig) -> Box<dyn Controller> {
-        let k = PlantKnowledge::from_rig(rig);
+    /// The controller for a plant known as `k`; the precision controller also
+    /// knows the plant's friction (eq. 9 and its map) and encoder resolution
+    /// [m/count]. A rig's: `model::Model::build_controller`, `build(&Rig)`.
+    pub fn build_for(&self, k: PlantKnowledge, friction: &Friction, count_m: f64) -> Box<dyn Controller> {
         let e = self.estimator;
         match self.law {
             LawParams::Smc1(p) => Box::new(LawController::new(p, e, k)),
             LawParams::Smc2(p) => Box::new(LawController::new(p, e, k)),
             LawParams::Smc3(p) => Box::new(LawController::new(p, e, k)),
             LawParams::Pid(p) => Box::new(LawController::new(Pid::new(p), e, k)),
-            LawParams::Precision(p) => Box::new(PrecisionController::new(p, e, rig)),
+            LawParams::Precision(p) => Box::new(PrecisionController::new(p, e, k, friction.clone(), count_m)),
         }
     }
 }

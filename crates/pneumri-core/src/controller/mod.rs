@@ -47,9 +47,8 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{check_positive, check_range, Error, Result};
-use crate::pressure::{Cascade, CascadeState, LeadLag, TimedQueue};
+use crate::pressure::{Cascade, CascadeState, TimedQueue};
 use crate::parse::deserialize_table;
-use crate::rig::Rig;
 
 /// What a controller gets each tick.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -76,7 +75,9 @@ pub trait Controller: Send {
     }
 }
 
-/// What a controller knows of the plant (from the rig).
+/// What a controller knows of the plant (compiled from the rig by
+/// `model::Model::compile`, or `PlantKnowledge::from_rig`; controllers never
+/// see the rig).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlantKnowledge {
     /// nominal moving mass M [kg]
@@ -94,20 +95,6 @@ pub struct PlantKnowledge {
 }
 
 impl PlantKnowledge {
-    pub fn from_rig(rig: &Rig) -> Self {
-        PlantKnowledge {
-            mass_kg: rig.piston.mass_kg,
-            control_area_m2: rig.control_area_m2(),
-            rod_bias_force_n: rig.rod_bias_force_n(),
-            period_s: 1.0 / rig.control.rate_hz,
-            cascade: Cascade {
-                valve: LeadLag { pole_rad_s: rig.valve.pole_rad_s, hf_gain: rig.valve.hf_gain },
-                line: LeadLag { pole_rad_s: rig.line.pole_rad_s, hf_gain: rig.line.hf_gain },
-            },
-            line_delay_s: rig.line.delay_s,
-        }
-    }
-
     /// u0 of eq. (8) for a measured external force (NaN: none) [Pa].
     #[inline]
     pub fn feedforward_pa(&self, external_force_n: f64, use_force: bool) -> f64 {
@@ -138,6 +125,7 @@ pub fn sat(y: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::rig::Rig;
     use crate::plant::Plant;
 
     fn rig(overrides: &[(&str, &str)]) -> Rig {

@@ -126,15 +126,14 @@ pub struct PrecisionController {
 }
 
 impl PrecisionController {
-    pub fn new(params: PrecisionParams, estimator: EstimatorParams, rig: &Rig) -> Self {
-        let plant = PlantKnowledge::from_rig(rig);
+    pub fn new(params: PrecisionParams, estimator: EstimatorParams, plant: PlantKnowledge, friction: Friction, count_m: f64) -> Self {
         let t = plant.period_s;
         PrecisionController {
             params,
             velocity: estimator.estimator(&plant),
             force_feedforward: estimator.force_feedforward,
-            friction: rig.friction.clone(),
-            count_m: rig.encoder.count_m,
+            friction,
+            count_m,
             lags: LagModel::new(&plant.cascade, t),
             pulse_ticks: ((params.pulse_duration_s / t).round() as u64).max(1),
             delay_ticks: (plant.line_delay_s / t).ceil() as u64,
