@@ -35,8 +35,12 @@ def test_the_insertion_profile_meets_the_phantom_and_fig6_does_not(rig, runs):
     advancing = inserting & (ff["velocity_true"] > 1e-4)
     assert advancing.any() and np.mean(f[advancing] < 0.0) > 0.95
     assert np.mean(f[inserting]) < -0.1
-    # a stick-slip step back inside the gel only reverses the (presliding) shaft friction: small
-    assert np.all(f[inserting] < 0.05)
+    # a stick-slip step back inside the gel only reverses the (presliding) shaft
+    # friction: along +x at most the full friction of the inserted length,
+    # L (c + b |v|), never a cutting or stiffness force
+    depth = np.clip(ff["position_true"] - surface, 0.0, rig["tissue.thickness_m"])
+    reversal = depth * (rig["tissue.friction_n_per_m"] + rig["tissue.viscous_friction_n_s_per_m2"] * np.abs(ff["velocity_true"]))
+    assert np.all(f[inserting] <= reversal[inserting] + 1e-12)
     # fig6 by default runs without tissue: no sensor reading at all
     fig6 = pneumri.simulate(rig, "smc1", "fig6")
     assert np.all(np.isnan(fig6["force_measured"])) and np.all(fig6["force_external"] == 0.0)
@@ -157,3 +161,22 @@ def test_cli_bad_tissue_value_exits_2_without_output(cli, tmp_path, capsys):
     assert cli("simulate", "--profile", "insertion", "--set", "tissue.cutting_force_n=-1", "--out", out) == 2
     assert "tissue.cutting_force_n" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_the_simulated_reading_is_the_one_sensor_model_of_the_true_force(rig, runs):
+    """simulate's raw reading is the core's force sensor (frame, noise, volt map,
+    AI code, inverse volt map) applied to the true force, tick for tick; its
+    volts are codes of the 14-bit ±10 V analog input."""
+    from pneumri import _core
+
+    ff, _ = runs
+    read = _core.force_sensor_read(rig._rig, np.ascontiguousarray(ff["force_external"], dtype=float))
+    assert np.array_equal(read["raw"], ff["force_raw"])
+    assert np.array_equal(read["compensated"], ff["force_measured"])
+    lsb = (rig["daq.ai_max_v"] - rig["daq.ai_min_v"]) / 2 ** rig["daq.ai_bits"]
+    codes = (read["volts"] - rig["daq.ai_min_v"]) / lsb
+    assert np.allclose(codes, np.round(codes), rtol=0, atol=1e-6)
+    n_per_v, offset_v = 1.0, 0.0  # the [hardware.force] defaults of desai2011
+    assert np.array_equal(read["raw"], (read["volts"] - offset_v) * n_per_v)
+    with pytest.raises(InputError, match=r"force\[1\]"):
+        _core.force_sensor_read(rig._rig, np.array([0.0, np.nan]))
