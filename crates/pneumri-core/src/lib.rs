@@ -3,8 +3,9 @@
 //! fixed-step simulator. Pure computation: no I/O, no threads outside
 //! `sim::simulate_batch`, no allocation in the plant's step.
 //!
-//! The shape follows MuJoCo: an immutable description (`Rig`, compiled into a
-//! `Plant`) and a mutable state (`PlantState`), advanced by one step function.
+//! The shape follows MuJoCo: an immutable description (`Rig`, compiled by
+//! `Model::compile` into a `Model`) and the run's mutable `Data`, advanced by
+//! one tick (`step`).
 
 pub mod controller;
 pub mod daq;

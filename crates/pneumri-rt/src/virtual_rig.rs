@@ -126,8 +126,9 @@ impl VirtualRig {
     }
 
     /// Puts the rig's `[tissue]` phantom in front of the needle, with its
-    /// `[force_sensor]` (the raw, uncompensated reading: compensation is the
-    /// controller side's business). Error if the rig has no `[tissue]`.
+    /// force sensor (the one model, `needle::ForceSensorModel`: a READ replies
+    /// with the analog input's voltage; compensation is the controller side's
+    /// business). Error if the rig has no `[tissue]`.
     pub fn with_tissue(&mut self, rig: &Rig) -> Result<(), RtError> {
         let needle = rig.needle_insertion(false)?;
         self.needle = Some(needle.clone());
