@@ -76,8 +76,10 @@ fn lockstep_run_matches_simulate_count_for_count_on_fig6_with_smc1() {
 
 #[test]
 fn lockstep_run_matches_simulate_count_for_count_on_the_needle_insertion() {
-    // the measured needle force goes to the controller's feed-forward, as in `simulate`
-    let r = rig(&[("hardware.force.to_controller", "true")]);
+    // the measured needle force goes to the controller's feed-forward, as in
+    // `simulate`; a volt map other than 1 N/V, 0 V: the one sensor model's volts
+    // (virtual rig) and its inverse (loop) give simulate's reading bit for bit
+    let r = rig(&[("hardware.force.to_controller", "true"), ("hardware.force.n_per_v", "0.3"), ("hardware.force.offset_v", "0.7")]);
     let (sim_x, run_x, fault) = compare(&r, "smc1", &Profile::insertion(), true);
     assert_eq!(fault, None);
     assert_same_counts(&sim_x, &run_x, r.encoder.count_m);
