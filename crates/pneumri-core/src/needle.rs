@@ -38,11 +38,17 @@
 //! **Sensor** (the paper's Sec. II-B): the ABS frame of the fiber-optic sensor
 //! is hysteretic; its reading is a Prandtl–Ishlinskii model of the true force
 //! plus Gaussian noise from a seeded SplitMix64 + Box–Muller generator
-//! (deterministic). Optionally the reading is compensated with the exact PI
-//! inverse, started from the state consistent with the frame's (the paper's
-//! approach), and that is what the controller's feed-forward receives.
+//! (deterministic), put out as volts (`[hardware.force]`) and sampled by the
+//! DAQ's analog input (`[daq]` ai_*); the raw reading is the inverse volt map
+//! of that voltage, as the real-time loop computes it (`ForceSensorModel`).
+//! Optionally the reading is compensated with the exact PI inverse, started
+//! from the state consistent with the frame's (the paper's approach), and that
+//! is what the controller's feed-forward receives.
 //!
-//! The per-substep path (`force`) and the per-tick path (`measure`) do not allocate.
+//! Constants and state are apart (`Tissue` / `TissueState`, `ForceSensorModel`
+//! / `ForceSensorState`; the states live in `model::Data`). The per-substep
+//! path (`Tissue::force`) and the per-tick path (`ForceSensorModel::read`) do
+//! not allocate.
 
 use serde::{Deserialize, Serialize};
 
