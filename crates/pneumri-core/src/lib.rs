@@ -3,8 +3,9 @@
 //! fixed-step simulator. Pure computation: no I/O, no threads outside
 //! `sim::simulate_batch`, no allocation in the plant's step.
 //!
-//! The shape follows MuJoCo: an immutable description (`Rig`, compiled into a
-//! `Plant`) and a mutable state (`PlantState`), advanced by one step function.
+//! The shape follows MuJoCo: an immutable description (`Rig`, compiled by
+//! `Model::compile` into a `Model`) and the run's mutable `Data`, advanced by
+//! one tick (`step`).
 
 pub mod controller;
 pub mod daq;
@@ -16,6 +17,7 @@ pub mod hysteresis;
 pub mod line;
 pub mod line_distributed;
 pub mod metrics;
+pub mod model;
 pub mod needle;
 pub mod parse;
 pub mod plant;
@@ -31,6 +33,7 @@ pub mod step;
 
 pub use controller::{Controller, ControllerConfig, Measurement};
 pub use error::{Error, Result};
+pub use model::{Data, Model};
 pub use plant::{Plant, PlantState};
 pub use profile::Profile;
 pub use rig::Rig;

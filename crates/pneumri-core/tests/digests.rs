@@ -2,7 +2,7 @@
 //! every f64 of every Sample of the Fig. 6 run of each built-in controller on
 //! both line models, and of the needle-insertion run with tissue and sensor.
 
-use pneumri_core::sim::{simulate, ExternalForce, Sample};
+use pneumri_core::sim::{simulate, Sample};
 use pneumri_core::{ControllerConfig, Profile, Rig};
 
 /// FNV-1a (64 bit) over the little-endian bytes of every value of every sample.
@@ -30,8 +30,7 @@ fn run(rig: &Rig, controller: &str, profile: &Profile, tissue: bool) -> u64 {
     let cfg = ControllerConfig::builtin(controller).unwrap().unwrap();
     let mut c = cfg.build(rig);
     let mut needle = if tissue { Some(rig.needle_insertion(true).unwrap()) } else { None };
-    let external = needle.as_mut().map(|n| n as &mut dyn ExternalForce);
-    let r = simulate(rig, c.as_mut(), profile, external).unwrap();
+    let r = simulate(rig, c.as_mut(), profile, needle.as_mut()).unwrap();
     digest(&r.samples)
 }
 
@@ -44,7 +43,13 @@ const FOPTD_FIG6: &[(&str, u64)] =
     &[("smc1", 0x74d1342cf453ff79), ("smc2", 0xed3751f070bca16b), ("smc3", 0xb64716326caf46fe), ("pid", 0x7c88f1c8c14ee552)];
 const DISTRIBUTED_FIG6: &[(&str, u64)] =
     &[("smc1", 0x21fb76d0f80fc5d9), ("smc2", 0xe9cfdb9f0e237459), ("smc3", 0x628eb9219df376b9), ("pid", 0xde32dc55e8dc0350)];
-const INSERTION_SMC1: u64 = 0x3994ae92c3de3f67;
+// The insertion run's digest changed twice, deliberately: the re-derived SMC I
+// gains (issue 11 item 3; 0x3994ae92c3de3f67 with them alone), and one force
+// sensor model (issue 10, item 6): the simulated reading now passes the volt
+// map and the DAQ's 14-bit analog input, so it equals what the loop reads off
+// the card (with the quantization taken out, the old gains gave the
+// pre-refactor trace 0x9acc8e5baf3e54e4 bit for bit).
+const INSERTION_SMC1: u64 = 0xc905e2406ec95427;
 
 #[test]
 fn fig6_traces_are_bit_identical_to_the_pre_refactor_ones_on_the_foptd_line() {

@@ -32,6 +32,7 @@
 use std::f64::consts::PI;
 
 use super::*;
+use crate::friction::Friction;
 
 /// Which open-loop excitation follows the positioning.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -163,11 +164,11 @@ pub struct ExperimentController {
 }
 
 impl ExperimentController {
-    pub fn new(params: ExperimentParams, rig: &Rig) -> Self {
+    pub fn new(params: ExperimentParams, plant: PlantKnowledge, friction: &Friction, count_m: f64) -> Self {
         let positioner = ControllerConfig::builtin("precision")
             .expect("precision is built in")
             .expect("the built-in precision controller is valid")
-            .build(rig);
+            .build_for(plant, friction, count_m);
         let n = MULTISINE_HZ.len() as f64;
         let mut phases = [0.0; 7];
         for (k, p) in phases.iter_mut().enumerate() {
@@ -175,7 +176,7 @@ impl ExperimentController {
         }
         ExperimentController {
             params,
-            plant: PlantKnowledge::from_rig(rig),
+            plant,
             positioner,
             phases,
             // the sines' frequencies are not harmonics of one period: over a long record
@@ -290,6 +291,7 @@ impl Controller for ExperimentController {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::rig::Rig;
 
     fn rig() -> Rig {
         Rig::builtin("desai2011", &[]).unwrap().unwrap()
@@ -298,7 +300,10 @@ mod tests {
     fn experiment(text: &str) -> ExperimentController {
         let cfg = ControllerConfig::from_toml_str(text, &[]).unwrap();
         match cfg.law {
-            LawParams::Experiment(p) => ExperimentController::new(p, &rig()),
+            LawParams::Experiment(p) => {
+                let r = rig();
+                ExperimentController::new(p, PlantKnowledge::from_rig(&r), &r.friction, r.encoder.count_m)
+            }
             _ => panic!("not an experiment"),
         }
     }
