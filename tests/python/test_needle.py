@@ -33,7 +33,12 @@ def test_the_insertion_profile_meets_the_phantom_and_fig6_does_not(rig, runs):
     assert np.all(f[ff["position_true"] < surface - 1e-4] == 0.0)
     inserting = (ff["position_true"] > surface + 1e-3) & (ff["t"] < 18.5)
     advancing = inserting & (ff["velocity_true"] > 1e-4)
-    assert advancing.any() and np.mean(f[advancing] < 0.0) > 0.95
+    # while the needle advances the tissue resists (F_L < 0), except over the shaft
+    # friction's presliding travel after a stop: its σ goes from +1 to −1 over 2 δf
+    last_stop = np.maximum.accumulate(np.where(ff["velocity_true"] <= 0.0, np.arange(len(f)), 0))
+    travel = ff["position_true"] - ff["position_true"][last_stop]
+    presliding = travel <= 2.0 * rig["tissue.friction_presliding_m"]
+    assert advancing.any() and np.all((f[advancing] < 0.0) | presliding[advancing])
     assert np.mean(f[inserting]) < -0.1
     # a stick-slip step back inside the gel only reverses the (presliding) shaft
     # friction: along +x at most the full friction of the inserted length,
