@@ -94,6 +94,14 @@ class Rig:
             node = node[part]
         return node
 
+    def __contains__(self, key: object) -> bool:
+        """Whether the rig file has the dotted key (`"friction.scale" in rig`)."""
+        try:
+            self[key]  # type: ignore[index]
+        except (KeyError, AttributeError):
+            return False
+        return True
+
     def to_dict(self) -> dict[str, Any]:
         return tomllib.loads(self._rig.to_toml())
 

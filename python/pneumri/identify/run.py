@@ -90,16 +90,9 @@ def soft_limits(rig) -> tuple[float, float]:
 def _static_levels(rig) -> tuple[float, float]:
     """(smallest, largest) breakaway level of `rig` over its map [N]."""
     static = rig["friction.coulomb_n"] + rig["friction.stribeck_n"]
-    scale = np.atleast_1d(np.asarray(rig["friction.scale"], dtype=float)) if _has(rig, "friction.scale") else np.ones(1)
+    scale = np.atleast_1d(np.asarray(rig["friction.scale"], dtype=float)) if "friction.scale" in rig else np.ones(1)
     return static * float(scale.min()), static * float(scale.max())
 
-
-def _has(rig, key: str) -> bool:
-    try:
-        rig[key]
-        return True
-    except (KeyError, InputError):
-        return False
 
 
 def _position_s(rig, x: float) -> float:
@@ -123,7 +116,7 @@ def ramp_points(rig) -> list[float]:
     if b - a < 2 * RAMP_TRAVEL_M:
         raise InputError(f"hardware.safety: the soft limits [{lo:g}, {hi:g}] m leave no room for a breakaway ramp "
                          f"({POINT_MARGIN_M * 1e3:g} mm from each); allowed: soft limits at least {2 * POINT_MARGIN_M * 1e3 + 1:g} mm apart")
-    positions = np.atleast_1d(np.asarray(rig["friction.position_m"], dtype=float)) if _has(rig, "friction.position_m") else np.array([a, b])
+    positions = np.atleast_1d(np.asarray(rig["friction.position_m"], dtype=float)) if "friction.position_m" in rig else np.array([a, b])
     points = sorted({round(float(np.clip(p, a, b)), 6) for p in positions})
     return points
 

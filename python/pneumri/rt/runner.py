@@ -161,7 +161,7 @@ def run_report(rig="desai2011", controller="smc1", profile="fig6", *, backend=No
     rig = rig if isinstance(rig, Rig) else load_rig(rig)
     ctrl = load_controller(controller)
     prof = load_profile(profile) if not hasattr(profile, "_profile") else profile
-    chosen = backend or (rig["hardware.backend"] if _has(rig, "hardware.backend") else "mock")
+    chosen = backend or (rig["hardware.backend"] if "hardware.backend" in rig else "mock")
     for spec in faults:
         parse_fault(spec)
     proc = None
@@ -185,10 +185,3 @@ def run_report(rig="desai2011", controller="smc1", profile="fig6", *, backend=No
         if proc is not None:
             stop_virtual_rig(proc, address, rig_path)
 
-
-def _has(rig, key: str) -> bool:
-    try:
-        rig[key]
-        return True
-    except (KeyError, InputError):
-        return False
