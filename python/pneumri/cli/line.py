@@ -166,10 +166,10 @@ def cmd_line_response(args) -> int:
             freq = pd.DataFrame({"f_hz": f, "magnitude": mag, "phase_deg": phase})
             label = "linear theory"
         else:
-            from pneumri.line.fit import foptd_step
+            from pneumri.line.steps import valve_line_step
 
-            t = np.linspace(0.0, duration, int(round(duration / 1e-4)) + 1)
-            y = foptd_step(t, rig["line.delay_s"], rig["line.pole_rad_s"], rig["line.hf_gain"])
+            # the core's one step response of the rig's eq. (5) line (the plant's own code)
+            t, y = valve_line_step(rig, "line", duration, 1e-4)
             label = "eq. (5) of the rig"
         curves.append((model, label, t, y))
     note = [eq5_note(rig)]
