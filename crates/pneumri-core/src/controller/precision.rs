@@ -10,34 +10,28 @@ use crate::friction::Friction;
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PrecisionParams {
-    /// coarse phase (SMC I): sliding-surface time constant a [s]
-    pub surface_time_constant_s: f64,
-    /// coarse phase: boundary layer ε [m]
-    pub boundary_layer_m: f64,
-    /// coarse phase: amplitude β0 [Pa]
-    pub amplitude_pa: f64,
     /// length of one force pulse Tp [s]
     pub pulse_duration_s: f64,
     /// breakaway scale assumed before anything is learned (errs low: the first pulse undershoots) [-]
     pub initial_friction_scale: f64,
     /// a pulse that did not break away raises the breakaway bound by this fraction [-]
     pub friction_step: f64,
-    /// at rest farther than this from the target: back to the coarse law [m]
+    /// farther than this from the target a pulse is a coarse move [m]
     pub fine_band_m: f64,
-    /// the coarse law's approach speed limit: its error is clipped to ±a·v_max [m/s]
-    pub approach_speed_m_s: f64,
+    /// the longest distance one coarse move is sized for [m]
+    pub coarse_move_m: f64,
+    /// the coarse moves' friction scale assumed before anything is learned [-]
+    pub initial_coarse_scale: f64,
 }
 
 impl PrecisionParams {
     pub(super) fn validate(&self) -> Result<()> {
-        check_span("surface_time_constant_s", self.surface_time_constant_s, MAX_TIME_CONSTANT_S)?;
-        check_span("boundary_layer_m", self.boundary_layer_m, MAX_BOUNDARY_LAYER_M)?;
-        check_span("amplitude_pa", self.amplitude_pa, MAX_COMMAND_PA)?;
         check_range("pulse_duration_s", self.pulse_duration_s, 0.001, 1.0)?;
         check_range("initial_friction_scale", self.initial_friction_scale, 0.1, 10.0)?;
         check_range("friction_step", self.friction_step, 0.001, 1.0)?;
         check_span("fine_band_m", self.fine_band_m, MAX_BOUNDARY_LAYER_M)?;
-        check_span("approach_speed_m_s", self.approach_speed_m_s, MAX_VELOCITY_M_S)?;
+        check_span("coarse_move_m", self.coarse_move_m, MAX_BOUNDARY_LAYER_M)?;
+        check_range("initial_coarse_scale", self.initial_coarse_scale, MIN_FRICTION_SCALE, MAX_FRICTION_SCALE)?;
         Ok(())
     }
 }
@@ -127,8 +121,12 @@ fn distributed_half_rise_s(rig: &Rig) -> Option<f64> {
 pub const MIN_FRICTION_SCALE: f64 = 1.0 / 3.0;
 pub const MAX_FRICTION_SCALE: f64 = 3.0;
 
-const HANDOVER: f64 = 1.0;
-const COARSE: u8 = 0;
+/// The friction map's point-to-point spread of the random rigs (each
+/// point ×U(0.8, 1.2)): a scale learned at one stroke position can be this much
+/// off at the next, so a coarse move that could reach the target aims this
+/// fraction short of it [-].
+pub const MAP_SPREAD: f64 = 0.2;
+
 const HOLD: u8 = 1;
 const PULSE: u8 = 2;
 
@@ -153,8 +151,11 @@ pub struct PrecisionController {
     last_change_tick: u64,
     setpoint_m: f64,
     phase: u8,
-    /// learned breakaway scale over the rig file's map [-]
+    /// learned breakaway scale over the rig file's map, fine pulses [-]
     pub friction_scale: f64,
+    /// learned friction scale of the coarse moves (sliding, at speed) [-]
+    pub coarse_scale: f64,
+    pulse_coarse: bool,
     pulse_force_n: f64,
     pulse_direction: f64,
     pulse_start_count: i64,
@@ -185,8 +186,10 @@ impl PrecisionController {
             last_count: 0,
             last_change_tick: 0,
             setpoint_m: f64::NAN,
-            phase: COARSE,
+            phase: HOLD,
             friction_scale: params.initial_friction_scale,
+            coarse_scale: params.initial_coarse_scale,
+            pulse_coarse: false,
             pulse_force_n: 0.0,
             pulse_direction: 0.0,
             pulse_start_count: 0,
@@ -226,7 +229,7 @@ impl PrecisionController {
 
 impl Controller for PrecisionController {
     fn update(&mut self, m: &Measurement) -> f64 {
-        let v = self.velocity.update_at(m.t_s, m.position_m);
+        self.velocity.update_at(m.t_s, m.position_m);
         let u0 = self.plant.feedforward_pa(m.external_force_n, self.force_feedforward);
         if !self.started {
             // the run starts with the chambers balancing the rod force: steady at −u0
@@ -242,42 +245,47 @@ impl Controller for PrecisionController {
         }
         let at_rest = self.ticks - self.last_change_tick >= self.rest_ticks;
         if m.setpoint_m != self.setpoint_m {
+            // a new target: hold zero net force until at rest, then move
             self.setpoint_m = m.setpoint_m;
-            self.phase = COARSE;
+            self.phase = HOLD;
         }
         // the target is the encoder count nearest the setpoint
         let error_counts = count - (m.setpoint_m / self.count_m).round() as i64;
         let error_m = error_counts as f64 * self.count_m;
-        let far = error_m.abs() > self.params.fine_band_m;
         let area = self.plant.control_area_m2;
         let p = self.params;
 
         if self.phase == PULSE && self.ticks >= self.pulse_evaluate_tick && at_rest {
-            // the move is complete: learn the breakaway scale from it
+            // the move is complete: learn the friction scale of its kind from it
             let moved_m = (count - self.pulse_start_count) as f64 * self.pulse_direction * self.count_m;
             let nominal = self.nominal_breakaway_n(m.position_m);
+            let scale = if self.pulse_coarse { self.coarse_scale } else { self.friction_scale };
             let learned = if moved_m > 0.0 {
                 self.breakaway_from_move(self.pulse_force_n, moved_m) / nominal
             } else {
                 // no breakaway: Fs > F
-                (self.pulse_force_n / nominal).max(self.friction_scale) * (1.0 + p.friction_step)
+                (self.pulse_force_n / nominal).max(scale) * (1.0 + p.friction_step)
             };
             // a scale beyond [1/3, 3] of the rig file's is a wrong rig or an end stop, not friction
-            self.friction_scale = learned.clamp(MIN_FRICTION_SCALE, MAX_FRICTION_SCALE);
-            self.phase = if far { COARSE } else { HOLD };
-        }
-        if self.phase == HOLD && far && at_rest {
-            // zero net force: friction stops the slider; the coarse law takes
-            // over again only from rest (re-engaging it in motion, a delay
-            // late, is what drives a stick-slip limit cycle)
-            self.phase = COARSE;
-        }
-        if self.phase == COARSE && !far && (at_rest || error_m.abs() <= HANDOVER * p.fine_band_m) {
+            let learned = learned.clamp(MIN_FRICTION_SCALE, MAX_FRICTION_SCALE);
+            if self.pulse_coarse {
+                self.coarse_scale = learned;
+            } else {
+                self.friction_scale = learned;
+            }
             self.phase = HOLD;
         }
         if self.phase == HOLD && at_rest && error_counts != 0 {
-            let d = error_m.abs();
-            let breakaway = self.friction_scale * self.nominal_breakaway_n(m.position_m);
+            let e = error_m.abs();
+            self.pulse_coarse = e > p.fine_band_m;
+            let (scale, d) = if self.pulse_coarse {
+                // a coarse move: at most coarse_move_m, and short of the target by
+                // the map spread, so that it does not pass the target
+                (self.coarse_scale, p.coarse_move_m.min((1.0 - MAP_SPREAD) * e))
+            } else {
+                (self.friction_scale, e)
+            };
+            let breakaway = scale * self.nominal_breakaway_n(m.position_m);
             self.pulse_force_n = self.pulse_force_n(breakaway, d);
             self.pulse_direction = -(error_counts.signum() as f64);
             self.pulse_start_count = count;
@@ -289,24 +297,16 @@ impl Controller for PrecisionController {
             self.phase = PULSE;
         }
 
-        let u = if self.phase == COARSE {
-            // on the surface v = −e/a: clipping e bounds the approach speed, so the
-            // kinetic energy to remove near the target does not grow with the step
-            let reach_m = p.surface_time_constant_s * p.approach_speed_m_s;
-            let s = error_m.clamp(-reach_m, reach_m) + p.surface_time_constant_s * v;
-            -p.amplitude_pa * sat(s / p.boundary_layer_m) - u0
+        // net force zero between pulses, the pulse force during one; the
+        // exact inverse of the lags realises this pressure one delay later
+        let force = if self.phase == PULSE && self.ticks < self.pulse_end_tick {
+            self.pulse_direction * self.pulse_force_n
         } else {
-            // net force zero between pulses, the pulse force during one; the
-            // exact inverse of the lags realises this pressure one delay later
-            let force = if self.phase == PULSE && self.ticks < self.pulse_end_tick {
-                self.pulse_direction * self.pulse_force_n
-            } else {
-                0.0
-            };
-            let r = force / area - u0;
-            let (n, d) = (self.lags.n, self.lags.d);
-            (r + d[0] * self.y_past[0] + d[1] * self.y_past[1] - n[1] * self.u_past[0] - n[2] * self.u_past[1]) / n[0]
+            0.0
         };
+        let r = force / area - u0;
+        let (n, d) = (self.lags.n, self.lags.d);
+        let u = (r + d[0] * self.y_past[0] + d[1] * self.y_past[1] - n[1] * self.u_past[0] - n[2] * self.u_past[1]) / n[0];
         let (n, d) = (self.lags.n, self.lags.d);
         let y = n[0] * u + n[1] * self.u_past[0] + n[2] * self.u_past[1] - d[0] * self.y_past[0] - d[1] * self.y_past[1];
         self.u_past = [u, self.u_past[0]];
@@ -322,8 +322,9 @@ impl Controller for PrecisionController {
         self.last_count = 0;
         self.last_change_tick = 0;
         self.setpoint_m = f64::NAN;
-        self.phase = COARSE;
+        self.phase = HOLD;
         self.friction_scale = self.params.initial_friction_scale;
+        self.coarse_scale = self.params.initial_coarse_scale;
         self.started = false;
     }
 
