@@ -148,26 +148,27 @@ fn random_rig(u: &mut Uniform, spread: f64) -> Rig {
 }
 
 #[test]
-fn precision_on_thirty_random_rigs_built_for_the_nominal_one_ends_27_within_two_counts() {
-    // seed 2026: the design was iterated on seed 11 (docs/controllers.md);
-    // these rigs were not looked at before this test was written
+fn precision_on_thirty_random_rigs_built_for_the_nominal_one_meets_issue_11() {
+    // seed 2026: the design was iterated on seeds 11, 1001 and 1002
+    // (docs/controllers.md); these rigs were not looked at while designing
     let mut u = Uniform(2026);
     let plants: Vec<Rig> = (0..30).map(|_| random_rig(&mut u, 0.4)).collect();
     let results = simulate_batch_known(&plants, &rig(&[]), &precision(), &Profile::fig6(), false);
-    let mut within_two_counts = 0;
+    let (mut within_two_counts, mut p2p_within_3_mm) = (0, 0);
     for (i, r) in results.iter().enumerate() {
         let r = r.as_ref().unwrap();
         let worst = r.metrics.steps.iter().map(|s| s.final_error_m).fold(0.0, f64::max);
+        let p2p = r.metrics.steps.iter().map(|s| s.p2p_oscillation_m).fold(0.0, f64::max);
         within_two_counts += (worst <= 2.0 * COUNT_M * 1.001) as usize;
-        if worst > 2.0 * COUNT_M * 1.001 {
+        p2p_within_3_mm += (p2p <= 3e-3) as usize;
+        // every rig: within 50 um, every step at rest, p2p <= 5 mm
+        assert!(worst <= 50e-6, "rig {i}: {}", describe(r));
+        assert!(r.metrics.steps.iter().all(|s| s.settled), "rig {i} not at rest: {}", describe(r));
+        assert!(p2p <= 5e-3, "rig {i}: {}", describe(r));
+        if worst > 2.0 * COUNT_M * 1.001 || p2p > 3e-3 {
             eprintln!("rig {i}: {}", describe(r));
         }
     }
     assert!(within_two_counts >= 27, "{within_two_counts} of 30 rigs within 2 counts");
-    // Not met yet, so not asserted (numbers in docs/controllers.md): every rig
-    // within 50 um (rig 19 of this seed, light and with a long line, keeps a
-    // stick-slip cycle of the coarse law at 101.6 mm), every rig at rest, p2p
-    // <= 3 mm on 27 rigs (the p2p metric still counts the approach from 1 mm
-    // out; its fix, issue 11 item 6, is another branch's).
-
+    assert!(p2p_within_3_mm >= 27, "p2p <= 3 mm on {p2p_within_3_mm} of 30 rigs");
 }

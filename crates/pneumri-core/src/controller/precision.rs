@@ -31,7 +31,7 @@ impl PrecisionParams {
         check_range("friction_step", self.friction_step, 0.001, 1.0)?;
         check_span("fine_band_m", self.fine_band_m, MAX_BOUNDARY_LAYER_M)?;
         check_span("coarse_move_m", self.coarse_move_m, MAX_BOUNDARY_LAYER_M)?;
-        check_range("initial_coarse_scale", self.initial_coarse_scale, MIN_FRICTION_SCALE, MAX_FRICTION_SCALE)?;
+        check_range("initial_coarse_scale", self.initial_coarse_scale, 0.1, 10.0)?;
         Ok(())
     }
 }
@@ -127,6 +127,15 @@ pub const MAX_FRICTION_SCALE: f64 = 3.0;
 /// fraction short of it [-].
 pub const MAP_SPREAD: f64 = 0.2;
 
+/// Points of the path average of the friction map: a coarse move of at most
+/// 10 mm then samples it every 0.6 mm or closer, well inside the 25.4 mm
+/// between the map's points.
+const PATH_POINTS: usize = 16;
+
+/// The shortest fine pulse [ticks]: two samples, so that the lag inverse's
+/// first command (1/n0 ≈ 5 times the pressure step) is not all of it.
+const MIN_PULSE_TICKS: u64 = 2;
+
 const HOLD: u8 = 1;
 const PULSE: u8 = 2;
 
@@ -143,6 +152,12 @@ pub struct PrecisionController {
     pub count_m: f64,
     pub lags: LagModel,
     pulse_ticks: u64,
+    /// length of the fine pulses, halved after each one that passed the target
+    /// by more than it started from [ticks]
+    fine_pulse_ticks: u64,
+    /// length of the pulse under way [ticks]
+    current_pulse_ticks: u64,
+    pulse_start_error_counts: i64,
     delay_ticks: u64,
     rest_ticks: u64,
     // state
@@ -179,6 +194,9 @@ impl PrecisionController {
             count_m: rig.encoder.count_m,
             lags: LagModel::new(&plant.cascade, t),
             pulse_ticks: ((params.pulse_duration_s / t).round() as u64).max(1),
+            fine_pulse_ticks: ((params.pulse_duration_s / t).round() as u64).max(1),
+            current_pulse_ticks: 1,
+            pulse_start_error_counts: 0,
             delay_ticks: (plant.line_delay_s / t).ceil() as u64,
             rest_ticks: ((estimator.rest_detect_s / t).round() as u64).max(1),
             plant,
@@ -207,13 +225,21 @@ impl PrecisionController {
         (self.friction.coulomb_n + self.friction.stribeck_n) * self.friction.factor_at(x_m)
     }
 
+    /// The rig file's breakaway force averaged over the path from x0 to x1 [N]:
+    /// the friction work of a move is its integral, and a coarse move can cross
+    /// map points of very different friction (desai2011: ×1.5 at 101.6 mm,
+    /// ×0.6 at 76.2 mm). Midpoint rule, PATH_POINTS points.
+    fn path_breakaway_n(&self, x0_m: f64, x1_m: f64) -> f64 {
+        let step = (x1_m - x0_m) / PATH_POINTS as f64;
+        (0..PATH_POINTS).map(|i| self.nominal_breakaway_n(x0_m + (i as f64 + 0.5) * step)).sum::<f64>() / PATH_POINTS as f64
+    }
+
     /// The pulse force that moves a slider of breakaway Fs by `d`: after
     /// breakaway friction stays near Fs (the Stribeck speed is far above a
     /// pulse's), so the slider accelerates at (F − Fs)/M for Tp and then
     /// decelerates at Fs/M: d = (F − Fs) F Tp² / (2 M Fs).
     #[inline]
-    fn pulse_force_n(&self, breakaway_n: f64, d_m: f64) -> f64 {
-        let tp = self.params.pulse_duration_s;
+    fn pulse_force_n(&self, breakaway_n: f64, d_m: f64, tp: f64) -> f64 {
         let fs = breakaway_n;
         0.5 * (fs + (fs * fs + 8.0 * self.plant.mass_kg * fs * d_m / (tp * tp)).sqrt())
     }
@@ -221,8 +247,7 @@ impl PrecisionController {
     /// The breakaway force implied by a pulse F that moved the slider by D > 0
     /// (the inverse of `pulse_force_n`): Fs = F / (1 + 2 M D / (F Tp²)).
     #[inline]
-    fn breakaway_from_move(&self, force_n: f64, d_m: f64) -> f64 {
-        let tp = self.params.pulse_duration_s;
+    fn breakaway_from_move(&self, force_n: f64, d_m: f64, tp: f64) -> f64 {
         force_n / (1.0 + 2.0 * self.plant.mass_kg * d_m / (force_n * tp * tp))
     }
 }
@@ -258,10 +283,11 @@ impl Controller for PrecisionController {
         if self.phase == PULSE && self.ticks >= self.pulse_evaluate_tick && at_rest {
             // the move is complete: learn the friction scale of its kind from it
             let moved_m = (count - self.pulse_start_count) as f64 * self.pulse_direction * self.count_m;
-            let nominal = self.nominal_breakaway_n(m.position_m);
+            let start_m = self.pulse_start_count as f64 * self.count_m;
+            let nominal = self.path_breakaway_n(start_m, m.position_m);
             let scale = if self.pulse_coarse { self.coarse_scale } else { self.friction_scale };
             let learned = if moved_m > 0.0 {
-                self.breakaway_from_move(self.pulse_force_n, moved_m) / nominal
+                self.breakaway_from_move(self.pulse_force_n, moved_m, self.current_pulse_ticks as f64 * self.plant.period_s) / nominal
             } else {
                 // no breakaway: Fs > F
                 (self.pulse_force_n / nominal).max(scale) * (1.0 + p.friction_step)
@@ -272,6 +298,12 @@ impl Controller for PrecisionController {
                 self.coarse_scale = learned;
             } else {
                 self.friction_scale = learned;
+                if error_counts * self.pulse_start_error_counts < 0 && error_counts.abs() >= self.pulse_start_error_counts.abs() {
+                    // passed the target by more than it started from: even a pulse
+                    // just above breakaway moves too far (static friction well above
+                    // sliding friction). The shortest move goes as Tp²: halve Tp.
+                    self.fine_pulse_ticks = (self.fine_pulse_ticks / 2).max(MIN_PULSE_TICKS);
+                }
             }
             self.phase = HOLD;
         }
@@ -285,11 +317,14 @@ impl Controller for PrecisionController {
             } else {
                 (self.friction_scale, e)
             };
-            let breakaway = scale * self.nominal_breakaway_n(m.position_m);
-            self.pulse_force_n = self.pulse_force_n(breakaway, d);
             self.pulse_direction = -(error_counts.signum() as f64);
+            let breakaway = scale * self.path_breakaway_n(m.position_m, m.position_m + self.pulse_direction * d);
+            self.current_pulse_ticks = if self.pulse_coarse { self.pulse_ticks } else { self.fine_pulse_ticks };
+            let tp = self.current_pulse_ticks as f64 * self.plant.period_s;
+            self.pulse_force_n = self.pulse_force_n(breakaway, d, tp);
+            self.pulse_start_error_counts = error_counts;
             self.pulse_start_count = count;
-            self.pulse_end_tick = self.ticks + self.pulse_ticks;
+            self.pulse_end_tick = self.ticks + self.current_pulse_ticks;
             // the pulse reaches the piston one line delay after it is sent; a
             // line up to twice the rig file's still has it arrive before the
             // rest check starts (a move judged early would be taken as none)
@@ -325,6 +360,7 @@ impl Controller for PrecisionController {
         self.phase = HOLD;
         self.friction_scale = self.params.initial_friction_scale;
         self.coarse_scale = self.params.initial_coarse_scale;
+        self.fine_pulse_ticks = self.pulse_ticks;
         self.started = false;
     }
 
