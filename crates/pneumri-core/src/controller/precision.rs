@@ -1,6 +1,8 @@
-//! The `precision` controller: a sliding-mode coarse phase, then force pulses
-//! issued only while the slider is at rest, sized from the friction law and
-//! realised through the exact discrete inverse of the valve and line lags.
+//! The `precision` controller: force pulses issued only while the slider is at
+//! rest — coarse moves of at most `coarse_move_m` far from the target, fine
+//! pulses near it — sized from the friction law and the rig's mass, realised
+//! through the exact discrete inverse of the valve and line lags, with the
+//! friction scale of each kind learned from its completed moves.
 //! Derivation: docs/controllers.md, "precision".
 
 use super::*;
@@ -132,9 +134,11 @@ pub const MAP_SPREAD: f64 = 0.2;
 /// between the map's points.
 const PATH_POINTS: usize = 16;
 
-/// The shortest fine pulse [ticks]: two samples, so that the lag inverse's
-/// first command (1/n0 ≈ 5 times the pressure step) is not all of it.
-const MIN_PULSE_TICKS: u64 = 2;
+/// The shortest fine pulse [ticks]: three samples (6 ms at 500 Hz), longer than
+/// the distributed line's front rise from 10 % to 50 % of a step (≈ 4 ms,
+/// docs/line-model.md), which would smear a shorter pulse; with two samples the
+/// 101.6 mm step on the distributed line ended 4 counts off.
+const MIN_PULSE_TICKS: u64 = 3;
 
 const HOLD: u8 = 1;
 const PULSE: u8 = 2;
