@@ -142,6 +142,8 @@ const MIN_PULSE_TICKS: u64 = 3;
 
 const HOLD: u8 = 1;
 const PULSE: u8 = 2;
+/// a held push, released at the first count change (after a pulse that moved nothing)
+const PUSH: u8 = 3;
 
 /// The `precision` controller (see the module doc and docs/controllers.md).
 #[derive(Debug, Clone)]
@@ -298,6 +300,19 @@ impl Controller for PrecisionController {
             };
             // a scale beyond [1/3, 3] of the rig file's is a wrong rig or an end stop, not friction
             let learned = learned.clamp(MIN_FRICTION_SCALE, MAX_FRICTION_SCALE);
+            self.phase = HOLD;
+            if moved_m <= 0.0 && (self.pulse_coarse || learned >= MAX_FRICTION_SCALE) {
+                // a coarse move, sized for at least a millimetre, or a fine pulse at
+                // the bound, that moved not one count: hold the push, a step
+                // stronger, until the encoder shows motion. Static friction above
+                // the pulse is then passed at once, and an encoder that does not
+                // count (or a valve that does not follow) meets a sustained demand,
+                // which the runtime's motion watch turns into a fault within its
+                // window, instead of ever stronger blind pulses.
+                self.pulse_force_n *= 1.0 + p.friction_step;
+                self.pulse_start_count = count;
+                self.phase = PUSH;
+            }
             if self.pulse_coarse {
                 self.coarse_scale = learned;
             } else {
@@ -309,6 +324,8 @@ impl Controller for PrecisionController {
                     self.fine_pulse_ticks = (self.fine_pulse_ticks / 2).max(MIN_PULSE_TICKS);
                 }
             }
+        }
+        if self.phase == PUSH && count != self.pulse_start_count {
             self.phase = HOLD;
         }
         if self.phase == HOLD && at_rest && error_counts != 0 {
@@ -338,7 +355,7 @@ impl Controller for PrecisionController {
 
         // net force zero between pulses, the pulse force during one; the
         // exact inverse of the lags realises this pressure one delay later
-        let force = if self.phase == PULSE && self.ticks < self.pulse_end_tick {
+        let force = if self.phase == PUSH || (self.phase == PULSE && self.ticks < self.pulse_end_tick) {
             self.pulse_direction * self.pulse_force_n
         } else {
             0.0
