@@ -1,6 +1,8 @@
-//! The `precision` controller: a sliding-mode coarse phase, then force pulses
-//! issued only while the slider is at rest, sized from the friction law and
-//! realised through the exact discrete inverse of the valve and line lags.
+//! The `precision` controller: force pulses issued only while the slider is at
+//! rest — coarse moves of at most `coarse_move_m` far from the target, fine
+//! pulses near it — sized from the friction law and the rig's mass, realised
+//! through the exact discrete inverse of the valve and line lags, with the
+//! friction scale of each kind learned from its completed moves.
 //! Derivation: docs/controllers.md, "precision".
 
 use super::*;
@@ -10,34 +12,28 @@ use crate::friction::Friction;
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PrecisionParams {
-    /// coarse phase (SMC I): sliding-surface time constant a [s]
-    pub surface_time_constant_s: f64,
-    /// coarse phase: boundary layer ε [m]
-    pub boundary_layer_m: f64,
-    /// coarse phase: amplitude β0 [Pa]
-    pub amplitude_pa: f64,
     /// length of one force pulse Tp [s]
     pub pulse_duration_s: f64,
     /// breakaway scale assumed before anything is learned (errs low: the first pulse undershoots) [-]
     pub initial_friction_scale: f64,
     /// a pulse that did not break away raises the breakaway bound by this fraction [-]
     pub friction_step: f64,
-    /// at rest farther than this from the target: back to the coarse law [m]
+    /// farther than this from the target a pulse is a coarse move [m]
     pub fine_band_m: f64,
-    /// the coarse law's approach speed limit: its error is clipped to ±a·v_max [m/s]
-    pub approach_speed_m_s: f64,
+    /// the longest distance one coarse move is sized for [m]
+    pub coarse_move_m: f64,
+    /// the coarse moves' friction scale assumed before anything is learned [-]
+    pub initial_coarse_scale: f64,
 }
 
 impl PrecisionParams {
     pub(super) fn validate(&self) -> Result<()> {
-        check_span("surface_time_constant_s", self.surface_time_constant_s, MAX_TIME_CONSTANT_S)?;
-        check_span("boundary_layer_m", self.boundary_layer_m, MAX_BOUNDARY_LAYER_M)?;
-        check_span("amplitude_pa", self.amplitude_pa, MAX_COMMAND_PA)?;
         check_range("pulse_duration_s", self.pulse_duration_s, 0.001, 1.0)?;
         check_range("initial_friction_scale", self.initial_friction_scale, 0.1, 10.0)?;
         check_range("friction_step", self.friction_step, 0.001, 1.0)?;
         check_span("fine_band_m", self.fine_band_m, MAX_BOUNDARY_LAYER_M)?;
-        check_span("approach_speed_m_s", self.approach_speed_m_s, MAX_VELOCITY_M_S)?;
+        check_span("coarse_move_m", self.coarse_move_m, MAX_BOUNDARY_LAYER_M)?;
+        check_range("initial_coarse_scale", self.initial_coarse_scale, 0.1, 10.0)?;
         Ok(())
     }
 }
@@ -104,10 +100,27 @@ pub fn line_knowledge(k: PlantKnowledge) -> PlantKnowledge {
 pub const MIN_FRICTION_SCALE: f64 = 1.0 / 3.0;
 pub const MAX_FRICTION_SCALE: f64 = 3.0;
 
-const HANDOVER: f64 = 1.0;
-const COARSE: u8 = 0;
+/// The friction map's point-to-point spread of the random rigs (each
+/// point ×U(0.8, 1.2)): a scale learned at one stroke position can be this much
+/// off at the next, so a coarse move that could reach the target aims this
+/// fraction short of it [-].
+pub const MAP_SPREAD: f64 = 0.2;
+
+/// Points of the path average of the friction map: a coarse move of at most
+/// 10 mm then samples it every 0.6 mm or closer, well inside the 25.4 mm
+/// between the map's points.
+const PATH_POINTS: usize = 16;
+
+/// The shortest fine pulse [ticks]: three samples (6 ms at 500 Hz), longer than
+/// the distributed line's front rise from 10 % to 50 % of a step (≈ 4 ms,
+/// docs/line-model.md), which would smear a shorter pulse; with two samples the
+/// 101.6 mm step on the distributed line ended 4 counts off.
+const MIN_PULSE_TICKS: u64 = 3;
+
 const HOLD: u8 = 1;
 const PULSE: u8 = 2;
+/// a held push, released at the first count change (after a pulse that moved nothing)
+const PUSH: u8 = 3;
 
 /// The `precision` controller (see the module doc and docs/controllers.md).
 #[derive(Debug, Clone)]
@@ -122,6 +135,12 @@ pub struct PrecisionController {
     pub count_m: f64,
     pub lags: LagModel,
     pulse_ticks: u64,
+    /// length of the fine pulses, halved after each one that passed the target
+    /// by more than it started from [ticks]
+    fine_pulse_ticks: u64,
+    /// length of the pulse under way [ticks]
+    current_pulse_ticks: u64,
+    pulse_start_error_counts: i64,
     delay_ticks: u64,
     rest_ticks: u64,
     // state
@@ -130,8 +149,11 @@ pub struct PrecisionController {
     last_change_tick: u64,
     setpoint_m: f64,
     phase: u8,
-    /// learned breakaway scale over the rig file's map [-]
+    /// learned breakaway scale over the rig file's map, fine pulses [-]
     pub friction_scale: f64,
+    /// learned friction scale of the coarse moves (sliding, at speed) [-]
+    pub coarse_scale: f64,
+    pulse_coarse: bool,
     pulse_force_n: f64,
     pulse_direction: f64,
     pulse_start_count: i64,
@@ -155,6 +177,9 @@ impl PrecisionController {
             count_m,
             lags: LagModel::new(&plant.cascade, t),
             pulse_ticks: ((params.pulse_duration_s / t).round() as u64).max(1),
+            fine_pulse_ticks: ((params.pulse_duration_s / t).round() as u64).max(1),
+            current_pulse_ticks: 1,
+            pulse_start_error_counts: 0,
             delay_ticks: (plant.line_delay_s / t).ceil() as u64,
             rest_ticks: ((estimator.rest_detect_s / t).round() as u64).max(1),
             plant,
@@ -162,8 +187,10 @@ impl PrecisionController {
             last_count: 0,
             last_change_tick: 0,
             setpoint_m: f64::NAN,
-            phase: COARSE,
+            phase: HOLD,
             friction_scale: params.initial_friction_scale,
+            coarse_scale: params.initial_coarse_scale,
+            pulse_coarse: false,
             pulse_force_n: 0.0,
             pulse_direction: 0.0,
             pulse_start_count: 0,
@@ -181,13 +208,21 @@ impl PrecisionController {
         (self.friction.coulomb_n + self.friction.stribeck_n) * self.friction.factor_at(x_m)
     }
 
+    /// The rig file's breakaway force averaged over the path from x0 to x1 [N]:
+    /// the friction work of a move is its integral, and a coarse move can cross
+    /// map points of very different friction (desai2011: ×1.5 at 101.6 mm,
+    /// ×0.6 at 76.2 mm). Midpoint rule, PATH_POINTS points.
+    fn path_breakaway_n(&self, x0_m: f64, x1_m: f64) -> f64 {
+        let step = (x1_m - x0_m) / PATH_POINTS as f64;
+        (0..PATH_POINTS).map(|i| self.nominal_breakaway_n(x0_m + (i as f64 + 0.5) * step)).sum::<f64>() / PATH_POINTS as f64
+    }
+
     /// The pulse force that moves a slider of breakaway Fs by `d`: after
     /// breakaway friction stays near Fs (the Stribeck speed is far above a
     /// pulse's), so the slider accelerates at (F − Fs)/M for Tp and then
     /// decelerates at Fs/M: d = (F − Fs) F Tp² / (2 M Fs).
     #[inline]
-    fn pulse_force_n(&self, breakaway_n: f64, d_m: f64) -> f64 {
-        let tp = self.params.pulse_duration_s;
+    fn pulse_force_n(&self, breakaway_n: f64, d_m: f64, tp: f64) -> f64 {
         let fs = breakaway_n;
         0.5 * (fs + (fs * fs + 8.0 * self.plant.mass_kg * fs * d_m / (tp * tp)).sqrt())
     }
@@ -195,15 +230,14 @@ impl PrecisionController {
     /// The breakaway force implied by a pulse F that moved the slider by D > 0
     /// (the inverse of `pulse_force_n`): Fs = F / (1 + 2 M D / (F Tp²)).
     #[inline]
-    fn breakaway_from_move(&self, force_n: f64, d_m: f64) -> f64 {
-        let tp = self.params.pulse_duration_s;
+    fn breakaway_from_move(&self, force_n: f64, d_m: f64, tp: f64) -> f64 {
         force_n / (1.0 + 2.0 * self.plant.mass_kg * d_m / (force_n * tp * tp))
     }
 }
 
 impl Controller for PrecisionController {
     fn update(&mut self, m: &Measurement) -> f64 {
-        let v = self.velocity.update_at(m.t_s, m.position_m);
+        self.velocity.update_at(m.t_s, m.position_m);
         let u0 = self.plant.feedforward_pa(m.external_force_n, self.force_feedforward);
         if !self.started {
             // the run starts with the chambers balancing the rod force: steady at −u0
@@ -219,46 +253,76 @@ impl Controller for PrecisionController {
         }
         let at_rest = self.ticks - self.last_change_tick >= self.rest_ticks;
         if m.setpoint_m != self.setpoint_m {
+            // a new target: hold zero net force until at rest, then move
             self.setpoint_m = m.setpoint_m;
-            self.phase = COARSE;
+            self.phase = HOLD;
         }
         // the target is the encoder count nearest the setpoint
         let error_counts = count - (m.setpoint_m / self.count_m).round() as i64;
         let error_m = error_counts as f64 * self.count_m;
-        let far = error_m.abs() > self.params.fine_band_m;
         let area = self.plant.control_area_m2;
         let p = self.params;
 
         if self.phase == PULSE && self.ticks >= self.pulse_evaluate_tick && at_rest {
-            // the move is complete: learn the breakaway scale from it
+            // the move is complete: learn the friction scale of its kind from it
             let moved_m = (count - self.pulse_start_count) as f64 * self.pulse_direction * self.count_m;
-            let nominal = self.nominal_breakaway_n(m.position_m);
+            let start_m = self.pulse_start_count as f64 * self.count_m;
+            let nominal = self.path_breakaway_n(start_m, m.position_m);
+            let scale = if self.pulse_coarse { self.coarse_scale } else { self.friction_scale };
             let learned = if moved_m > 0.0 {
-                self.breakaway_from_move(self.pulse_force_n, moved_m) / nominal
+                self.breakaway_from_move(self.pulse_force_n, moved_m, self.current_pulse_ticks as f64 * self.plant.period_s) / nominal
             } else {
                 // no breakaway: Fs > F
-                (self.pulse_force_n / nominal).max(self.friction_scale) * (1.0 + p.friction_step)
+                (self.pulse_force_n / nominal).max(scale) * (1.0 + p.friction_step)
             };
             // a scale beyond [1/3, 3] of the rig file's is a wrong rig or an end stop, not friction
-            self.friction_scale = learned.clamp(MIN_FRICTION_SCALE, MAX_FRICTION_SCALE);
-            self.phase = if far { COARSE } else { HOLD };
+            let learned = learned.clamp(MIN_FRICTION_SCALE, MAX_FRICTION_SCALE);
+            self.phase = HOLD;
+            if moved_m <= 0.0 && (self.pulse_coarse || learned >= MAX_FRICTION_SCALE) {
+                // a coarse move, sized for at least a millimetre, or a fine pulse at
+                // the bound, that moved not one count: hold the push, a step
+                // stronger, until the encoder shows motion. Static friction above
+                // the pulse is then passed at once, and an encoder that does not
+                // count (or a valve that does not follow) meets a sustained demand,
+                // which the runtime's motion watch turns into a fault within its
+                // window, instead of ever stronger blind pulses.
+                self.pulse_force_n *= 1.0 + p.friction_step;
+                self.pulse_start_count = count;
+                self.phase = PUSH;
+            }
+            if self.pulse_coarse {
+                self.coarse_scale = learned;
+            } else {
+                self.friction_scale = learned;
+                if error_counts * self.pulse_start_error_counts < 0 && error_counts.abs() >= self.pulse_start_error_counts.abs() {
+                    // passed the target by more than it started from: even a pulse
+                    // just above breakaway moves too far (static friction well above
+                    // sliding friction). The shortest move goes as Tp²: halve Tp.
+                    self.fine_pulse_ticks = (self.fine_pulse_ticks / 2).max(MIN_PULSE_TICKS);
+                }
+            }
         }
-        if self.phase == HOLD && far && at_rest {
-            // zero net force: friction stops the slider; the coarse law takes
-            // over again only from rest (re-engaging it in motion, a delay
-            // late, is what drives a stick-slip limit cycle)
-            self.phase = COARSE;
-        }
-        if self.phase == COARSE && !far && (at_rest || error_m.abs() <= HANDOVER * p.fine_band_m) {
+        if self.phase == PUSH && count != self.pulse_start_count {
             self.phase = HOLD;
         }
         if self.phase == HOLD && at_rest && error_counts != 0 {
-            let d = error_m.abs();
-            let breakaway = self.friction_scale * self.nominal_breakaway_n(m.position_m);
-            self.pulse_force_n = self.pulse_force_n(breakaway, d);
+            let e = error_m.abs();
+            self.pulse_coarse = e > p.fine_band_m;
+            let (scale, d) = if self.pulse_coarse {
+                // a coarse move: at most coarse_move_m, and short of the target by
+                // the map spread, so that it does not pass the target
+                (self.coarse_scale, p.coarse_move_m.min((1.0 - MAP_SPREAD) * e))
+            } else {
+                (self.friction_scale, e)
+            };
             self.pulse_direction = -(error_counts.signum() as f64);
+            let breakaway = scale * self.path_breakaway_n(m.position_m, m.position_m + self.pulse_direction * d);
+            self.current_pulse_ticks = if self.pulse_coarse { self.pulse_ticks } else { self.fine_pulse_ticks };
+            let tp = self.current_pulse_ticks as f64 * self.plant.period_s;
+            self.pulse_force_n = self.pulse_force_n(breakaway, d, tp);
+            self.pulse_start_error_counts = error_counts;
             self.pulse_start_count = count;
-            self.pulse_end_tick = self.ticks + self.pulse_ticks;
+            self.pulse_end_tick = self.ticks + self.current_pulse_ticks;
             // the pulse reaches the piston one line delay after it is sent; a
             // line up to twice the rig file's still has it arrive before the
             // rest check starts (a move judged early would be taken as none)
@@ -266,24 +330,16 @@ impl Controller for PrecisionController {
             self.phase = PULSE;
         }
 
-        let u = if self.phase == COARSE {
-            // on the surface v = −e/a: clipping e bounds the approach speed, so the
-            // kinetic energy to remove near the target does not grow with the step
-            let reach_m = p.surface_time_constant_s * p.approach_speed_m_s;
-            let s = error_m.clamp(-reach_m, reach_m) + p.surface_time_constant_s * v;
-            -p.amplitude_pa * sat(s / p.boundary_layer_m) - u0
+        // net force zero between pulses, the pulse force during one; the
+        // exact inverse of the lags realises this pressure one delay later
+        let force = if self.phase == PUSH || (self.phase == PULSE && self.ticks < self.pulse_end_tick) {
+            self.pulse_direction * self.pulse_force_n
         } else {
-            // net force zero between pulses, the pulse force during one; the
-            // exact inverse of the lags realises this pressure one delay later
-            let force = if self.phase == PULSE && self.ticks < self.pulse_end_tick {
-                self.pulse_direction * self.pulse_force_n
-            } else {
-                0.0
-            };
-            let r = force / area - u0;
-            let (n, d) = (self.lags.n, self.lags.d);
-            (r + d[0] * self.y_past[0] + d[1] * self.y_past[1] - n[1] * self.u_past[0] - n[2] * self.u_past[1]) / n[0]
+            0.0
         };
+        let r = force / area - u0;
+        let (n, d) = (self.lags.n, self.lags.d);
+        let u = (r + d[0] * self.y_past[0] + d[1] * self.y_past[1] - n[1] * self.u_past[0] - n[2] * self.u_past[1]) / n[0];
         let (n, d) = (self.lags.n, self.lags.d);
         let y = n[0] * u + n[1] * self.u_past[0] + n[2] * self.u_past[1] - d[0] * self.y_past[0] - d[1] * self.y_past[1];
         self.u_past = [u, self.u_past[0]];
@@ -299,8 +355,10 @@ impl Controller for PrecisionController {
         self.last_count = 0;
         self.last_change_tick = 0;
         self.setpoint_m = f64::NAN;
-        self.phase = COARSE;
+        self.phase = HOLD;
         self.friction_scale = self.params.initial_friction_scale;
+        self.coarse_scale = self.params.initial_coarse_scale;
+        self.fine_pulse_ticks = self.pulse_ticks;
         self.started = false;
     }
 
