@@ -36,7 +36,7 @@ use crate::daq::CommandPath;
 use crate::friction::{Bristle, FrictionLaw, FrictionMemory, FrictionModel};
 use crate::line::{ChannelLine, DistributedChannel, FoptdLine, Line, LineConstants};
 use crate::line_distributed::LineParams;
-use crate::pressure::{Cascade, ValveBacklash};
+use crate::pressure::{Cascade, CascadeState, ValveBacklash};
 use crate::rng;
 use crate::friction::interp_clamped;
 use crate::line::LineModel;
@@ -473,8 +473,15 @@ impl Plant {
         let (u1, u2) = (l1.delay.current, l2.delay.current);
         let (mut w1, mut w2) = (l1.lags, l2.lags);
         for _ in 1..m {
+            let before = (w1, w2);
             cascade.advance_with(u1, &mut w1, h, self.substep_decay);
             cascade.advance_with(u2, &mut w2, h, self.substep_decay);
+            // the update is a function of the lag state alone (held commands,
+            // fixed decays): once it leaves every bit unchanged, so do the
+            // remaining ones (a settled hold reaches this after about a second)
+            if same_bits(&before.0, &w1) && same_bits(&before.1, &w2) {
+                break;
+            }
         }
         for (ch, w) in s.channels.iter_mut().zip([w1, w2]) {
             if let ChannelLine::Foptd(line) = &mut ch.line {
@@ -497,6 +504,12 @@ impl Plant {
     pub fn encoder_counts(&self, s: &PlantState) -> i64 {
         crate::daq::encoder_counts(s.piston.x_m, self.count_m)
     }
+}
+
+/// Whether two lag states are equal bit for bit (unlike `==`, 0.0 and −0.0 differ).
+#[inline]
+fn same_bits(a: &CascadeState, b: &CascadeState) -> bool {
+    a.w_valve.to_bits() == b.w_valve.to_bits() && a.w_line.to_bits() == b.w_line.to_bits()
 }
 
 /// (min, max) over t ∈ [0, T] of f(t) = c + a e^(−p t) + b e^(−q t), p ≠ q:

@@ -269,7 +269,8 @@ pub(crate) fn metrics_dict<'py>(py: Python<'py>, m: &RunMetrics) -> PyResult<Bou
 fn result_dict<'py>(py: Python<'py>, r: &RunResult) -> PyResult<Bound<'py, PyDict>> {
     let signals = PyDict::new(py);
     if !r.samples.is_empty() {
-        let mut columns: Vec<Vec<f64>> = vec![Vec::with_capacity(r.samples.len()); SIGNALS.len()];
+        // one allocation per column (`vec![v; n]` clones drop the capacity and regrow)
+        let mut columns: Vec<Vec<f64>> = (0..SIGNALS.len()).map(|_| Vec::with_capacity(r.samples.len())).collect();
         for s in &r.samples {
             for (col, v) in columns.iter_mut().zip(s.values()) {
                 col.push(v);

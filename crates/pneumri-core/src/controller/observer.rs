@@ -61,6 +61,8 @@ pub struct ModelObserver {
     /// controller's output is NaN and the supervisor takes the safe state
     pub queue_full: bool,
     pub(super) pressure: CascadeState,
+    /// the cascade's decays over the half-pieces of `integrate`, remembered
+    pub(super) decays: DecayMemo,
     pub(super) ticks: u64,
     pub(super) t_first_s: f64,
     pub(super) tau_s: f64,
@@ -83,6 +85,55 @@ pub struct ModelObserver {
 /// takes the piston as held by friction (one count in 20 ms is 0.64 mm/s) [s];
 /// the controller parameter `rest_detect_s` overrides it.
 pub const REST_DETECT_S: f64 = 0.02;
+
+/// Slots of `DecayMemo` (a power of two): a fig6 run of SMC I meets about 60
+/// distinct piece lengths (the pieces are a period long or cut at the
+/// delayed grid, their lengths differing only in rounding).
+const DECAY_MEMO_SLOTS: usize = 256;
+
+/// The cascade's decays (e^(−p_valve h), e^(−p_line h)) by the exact bits of
+/// h, direct-mapped: the piece lengths of `integrate` repeat from tick to tick,
+/// so most of its exp() calls become a look-up of the very values they would
+/// return (the estimate is bit for bit that of computing them). Fixed size, no
+/// allocation (the real-time loop). A memo, not state: it takes no part in
+/// `==`, and it is cleared when the cascade's poles are not the ones it holds.
+#[derive(Debug, Clone)]
+pub(super) struct DecayMemo {
+    poles: (f64, f64),
+    /// bits of h per slot; 0 (h = 0.0, never looked up: only h > 0 is) marks an empty slot
+    keys: [u64; DECAY_MEMO_SLOTS],
+    values: [(f64, f64); DECAY_MEMO_SLOTS],
+}
+
+impl DecayMemo {
+    fn new() -> Self {
+        DecayMemo { poles: (f64::NAN, f64::NAN), keys: [0; DECAY_MEMO_SLOTS], values: [(0.0, 0.0); DECAY_MEMO_SLOTS] }
+    }
+
+    /// `cascade.decay(h)` for h > 0.
+    #[inline]
+    fn get(&mut self, cascade: &Cascade, h: f64) -> (f64, f64) {
+        let poles = (cascade.valve.pole_rad_s, cascade.line.pole_rad_s);
+        if poles.0.to_bits() != self.poles.0.to_bits() || poles.1.to_bits() != self.poles.1.to_bits() {
+            self.keys = [0; DECAY_MEMO_SLOTS];
+            self.poles = poles;
+        }
+        let key = h.to_bits();
+        // Fibonacci hashing: the lengths differ in their low mantissa bits
+        let slot = (key.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> (64 - DECAY_MEMO_SLOTS.trailing_zeros())) as usize;
+        if self.keys[slot] != key {
+            self.keys[slot] = key;
+            self.values[slot] = cascade.decay(h);
+        }
+        self.values[slot]
+    }
+}
+
+impl PartialEq for DecayMemo {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
 
 pub(super) type Mat3 = [[f64; 3]; 3];
 
@@ -166,6 +217,7 @@ impl ModelObserver {
             commands: TimedQueue::new(((plant.line_delay_s * options.delay_factor + horizon_s) / t).ceil() as usize + 4),
             queue_full: false,
             pressure: Cascade::steady(0.0),
+            decays: DecayMemo::new(),
             ticks: 0,
             t_first_s: f64::NAN,
             tau_s: 0.0,
@@ -186,7 +238,7 @@ impl ModelObserver {
     /// before σ − delay (none yet: u = 0; the last one is held beyond). Pieces
     /// end where the delayed command changes and at the delayed grid
     /// delay + j·T, so no piece is longer than T.
-    pub(super) fn integrate(&self, s: &mut CascadeState, t_a: f64, t_b: f64) -> f64 {
+    pub(super) fn integrate(&mut self, s: &mut CascadeState, t_a: f64, t_b: f64) -> f64 {
         let t = self.period_s;
         let d = self.delay_s;
         let eps = 1e-9 * t;
@@ -206,10 +258,18 @@ impl ModelObserver {
                 end = end.min(self.commands.get(next).0 + d);
             }
             let h = end - sigma;
+            let half = 0.5 * h;
             let y0 = self.cascade.output(u, s);
-            self.cascade.advance(u, s, 0.5 * h);
+            // `Cascade::advance` twice over h/2, its decays computed once (the same bits)
+            if half > 0.0 {
+                let decay = self.decays.get(&self.cascade, half);
+                self.cascade.advance_with(u, s, half, decay);
+            }
             let y1 = self.cascade.output(u, s);
-            self.cascade.advance(u, s, 0.5 * h);
+            if half > 0.0 {
+                let decay = self.decays.get(&self.cascade, half);
+                self.cascade.advance_with(u, s, half, decay);
+            }
             let y2 = self.cascade.output(u, s);
             total += h / 6.0 * (y0 + 4.0 * y1 + y2);
             sigma = end;
