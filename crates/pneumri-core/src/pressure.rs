@@ -150,6 +150,20 @@ impl TimedQueue {
         self.len == 0
     }
 
+    /// Storage index of the i-th oldest entry, i < capacity: head + i < 2 capacity,
+    /// so one conditional subtraction wraps it (`%` costs an integer division,
+    /// and the plant asks for the front of its delay queue every substep).
+    #[inline]
+    fn slot(&self, i: usize) -> usize {
+        let j = self.head + i;
+        let cap = self.times.len();
+        if j >= cap {
+            j - cap
+        } else {
+            j
+        }
+    }
+
     /// Appends (t, value); refused when full.
     #[inline]
     pub fn push(&mut self, t: f64, value: f64) -> std::result::Result<(), QueueFull> {
@@ -157,7 +171,7 @@ impl TimedQueue {
         if self.len == cap {
             return Err(QueueFull { capacity: cap });
         }
-        let i = (self.head + self.len) % cap;
+        let i = self.slot(self.len);
         self.times[i] = t;
         self.values[i] = value;
         self.len += 1;
@@ -168,7 +182,7 @@ impl TimedQueue {
     #[inline]
     pub fn get(&self, i: usize) -> (f64, f64) {
         assert!(i < self.len, "TimedQueue index {i} past its length {}", self.len);
-        let j = (self.head + i) % self.times.len();
+        let j = self.slot(i);
         (self.times[j], self.values[j])
     }
 
@@ -178,7 +192,7 @@ impl TimedQueue {
         if self.len == 0 {
             return None;
         }
-        let j = (self.head + self.len - 1) % self.times.len();
+        let j = self.slot(self.len - 1);
         let (t, v) = (&mut self.times[j], &mut self.values[j]);
         Some((t, v))
     }
@@ -190,7 +204,7 @@ impl TimedQueue {
             return None;
         }
         let e = (self.times[self.head], self.values[self.head]);
-        self.head = (self.head + 1) % self.times.len();
+        self.head = self.slot(1);
         self.len -= 1;
         Some(e)
     }
