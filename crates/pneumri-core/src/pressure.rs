@@ -336,6 +336,32 @@ mod tests {
     }
 
     #[test]
+    fn timed_queue_stays_first_in_first_out_across_many_wraps() {
+        // against std's VecDeque, with the ring wrapped at every fill level of a capacity-3 queue
+        let mut q = TimedQueue::new(3);
+        let mut reference = std::collections::VecDeque::new();
+        for k in 0..200u32 {
+            let want = (k * 7) % 4; // target fill level 0..=3
+            while reference.len() < want as usize {
+                let e = (k as f64, reference.len() as f64 + 0.5 * k as f64);
+                q.push(e.0, e.1).unwrap();
+                reference.push_back(e);
+            }
+            if reference.len() == 3 {
+                assert_eq!(q.push(0.0, 0.0), Err(QueueFull { capacity: 3 }));
+            }
+            for (i, e) in reference.iter().enumerate() {
+                assert_eq!(q.get(i), *e, "entry {i} at round {k}");
+            }
+            assert_eq!(q.back_mut().map(|(t, v)| (*t, *v)), reference.back().copied());
+            while reference.len() > (want as usize).saturating_sub(2) {
+                assert_eq!(q.pop_front(), reference.pop_front());
+            }
+            assert_eq!(q.len(), reference.len());
+        }
+    }
+
+    #[test]
     fn a_change_at_the_same_time_supersedes_the_pending_one() {
         let mut d = HeldDelay::new(1, 0.0);
         d.push(1.0, 5.0).unwrap();

@@ -379,3 +379,33 @@ impl ModelObserver {
         self.velocity_m_s = 0.0;
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cascade(valve_pole: f64, line_pole: f64) -> Cascade {
+        Cascade {
+            valve: crate::pressure::LeadLag { pole_rad_s: valve_pole, hf_gain: 0.8 },
+            line: crate::pressure::LeadLag { pole_rad_s: line_pole, hf_gain: 0.25 },
+        }
+    }
+
+    #[test]
+    fn decay_memo_returns_the_very_bits_of_exp_and_follows_a_changed_cascade() {
+        // more lengths than slots (collisions), each asked for twice, lengths a few ulps apart
+        let mut memo = DecayMemo::new();
+        let paper = cascade(50.0, 32.0);
+        let lengths: Vec<f64> = (0..600).map(|k| f64::from_bits((0.001f64).to_bits() + k % 7) * (1.0 + (k / 7) as f64 * 1e-3)).collect();
+        for _ in 0..2 {
+            for &h in &lengths {
+                let (ev, el) = memo.get(&paper, h);
+                assert_eq!((ev.to_bits(), el.to_bits()), ((-50.0 * h).exp().to_bits(), (-32.0 * h).exp().to_bits()), "h = {h:e}");
+            }
+        }
+        // the observer's cascade is public: a remembered value must not outlive a change of poles
+        let other = cascade(80.0, 20.0);
+        let h = lengths[3];
+        assert_eq!(memo.get(&other, h), ((-80.0 * h).exp(), (-20.0 * h).exp()));
+    }
+}
