@@ -110,7 +110,7 @@ impl DecayMemo {
         DecayMemo { poles: (f64::NAN, f64::NAN), keys: [0; DECAY_MEMO_SLOTS], values: [(0.0, 0.0); DECAY_MEMO_SLOTS] }
     }
 
-    /// `cascade.decay(h)` for h > 0.
+    /// `cascade.decay(h)` (h = 0.0 is never asked for: `integrate` skips empty pieces).
     #[inline]
     fn get(&mut self, cascade: &Cascade, h: f64) -> (f64, f64) {
         let poles = (cascade.valve.pole_rad_s, cascade.line.pole_rad_s);
@@ -260,13 +260,14 @@ impl ModelObserver {
             let h = end - sigma;
             let half = 0.5 * h;
             let y0 = self.cascade.output(u, s);
-            // `Cascade::advance` twice over h/2, its decays computed once (the same bits)
-            if half > 0.0 {
+            // `Cascade::advance` twice over h/2 (its guard `h <= 0` kept as it is),
+            // its decays computed once (the same bits)
+            if half > 0.0 || half.is_nan() {
                 let decay = self.decays.get(&self.cascade, half);
                 self.cascade.advance_with(u, s, half, decay);
             }
             let y1 = self.cascade.output(u, s);
-            if half > 0.0 {
+            if half > 0.0 || half.is_nan() {
                 let decay = self.decays.get(&self.cascade, half);
                 self.cascade.advance_with(u, s, half, decay);
             }
