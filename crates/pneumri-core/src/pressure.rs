@@ -150,6 +150,20 @@ impl TimedQueue {
         self.len == 0
     }
 
+    /// Storage index of the i-th oldest entry, i < capacity: head + i < 2 capacity,
+    /// so one conditional subtraction wraps it (`%` costs an integer division,
+    /// and the plant asks for the front of its delay queue every substep).
+    #[inline]
+    fn slot(&self, i: usize) -> usize {
+        let j = self.head + i;
+        let cap = self.times.len();
+        if j >= cap {
+            j - cap
+        } else {
+            j
+        }
+    }
+
     /// Appends (t, value); refused when full.
     #[inline]
     pub fn push(&mut self, t: f64, value: f64) -> std::result::Result<(), QueueFull> {
@@ -157,7 +171,7 @@ impl TimedQueue {
         if self.len == cap {
             return Err(QueueFull { capacity: cap });
         }
-        let i = (self.head + self.len) % cap;
+        let i = self.slot(self.len);
         self.times[i] = t;
         self.values[i] = value;
         self.len += 1;
@@ -168,7 +182,7 @@ impl TimedQueue {
     #[inline]
     pub fn get(&self, i: usize) -> (f64, f64) {
         assert!(i < self.len, "TimedQueue index {i} past its length {}", self.len);
-        let j = (self.head + i) % self.times.len();
+        let j = self.slot(i);
         (self.times[j], self.values[j])
     }
 
@@ -178,7 +192,7 @@ impl TimedQueue {
         if self.len == 0 {
             return None;
         }
-        let j = (self.head + self.len - 1) % self.times.len();
+        let j = self.slot(self.len - 1);
         let (t, v) = (&mut self.times[j], &mut self.values[j]);
         Some((t, v))
     }
@@ -190,7 +204,7 @@ impl TimedQueue {
             return None;
         }
         let e = (self.times[self.head], self.values[self.head]);
-        self.head = (self.head + 1) % self.times.len();
+        self.head = self.slot(1);
         self.len -= 1;
         Some(e)
     }
@@ -319,6 +333,32 @@ mod tests {
         assert_eq!(d.next_before(10.0), Some((2.0, 7.0)));
         d.pop();
         assert_eq!((d.current, d.next_before(10.0)), (7.0, None));
+    }
+
+    #[test]
+    fn timed_queue_stays_first_in_first_out_across_many_wraps() {
+        // against std's VecDeque, with the ring wrapped at every fill level of a capacity-3 queue
+        let mut q = TimedQueue::new(3);
+        let mut reference = std::collections::VecDeque::new();
+        for k in 0..200u32 {
+            let want = (k * 7) % 4; // target fill level 0..=3
+            while reference.len() < want as usize {
+                let e = (k as f64, reference.len() as f64 + 0.5 * k as f64);
+                q.push(e.0, e.1).unwrap();
+                reference.push_back(e);
+            }
+            if reference.len() == 3 {
+                assert_eq!(q.push(0.0, 0.0), Err(QueueFull { capacity: 3 }));
+            }
+            for (i, e) in reference.iter().enumerate() {
+                assert_eq!(q.get(i), *e, "entry {i} at round {k}");
+            }
+            assert_eq!(q.back_mut().map(|(t, v)| (*t, *v)), reference.back().copied());
+            while reference.len() > (want as usize).saturating_sub(2) {
+                assert_eq!(q.pop_front(), reference.pop_front());
+            }
+            assert_eq!(q.len(), reference.len());
+        }
     }
 
     #[test]
