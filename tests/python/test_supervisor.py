@@ -121,6 +121,12 @@ def test_sigint_right_after_start_is_an_operator_stop(tmp_path, backend, after_s
     t0 = time.monotonic()
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=60)
+    if p.returncode == -signal.SIGINT and after_s < 0.1:
+        # the signal beat the interpreter to the package (a loaded machine: Python's own
+        # start-up, before any pneumri code, rig or hardware): the default action, and
+        # nothing ran or was written; from the package's first line on it is blocked
+        assert "pneumri/" not in err and not log.exists(), err
+        return
     assert p.returncode == 130, err
     assert "Traceback" not in err and "panicked" not in err, err
     assert "operator_stop" in err or "interrupted" in err, err
