@@ -184,6 +184,12 @@ def simulate_step(run: MotionRun, mass_kg: float, law: tuple[float, float, float
                 v = 0.0
             if x <= 0.0 or x >= stroke_m:  # the end stops
                 x, v = min(max(x, 0.0), stroke_m), 0.0
+            if v == 0.0:
+                # stuck for the rest of the sample: integrating on from v = 0 would creep x by
+                # ½ h² a per substep against the stop, more the earlier in the sample the stop
+                # fell, so the stop position would jump (µm) as it moves from one sample to the
+                # next -- a discontinuity in the parameters that spoils the Jacobian
+                break
         out[i] = x
         if v == 0.0 and i > k + 1:
             out[i:] = x
