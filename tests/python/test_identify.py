@@ -239,6 +239,25 @@ def test_breakaway_map_points(friction_fit):
     assert np.allclose(fragment["friction.scale"], MAP_SCALE, rtol=0.05)
 
 
+def test_the_step_models_stop_position_is_continuous_in_the_friction():
+    """A slider pushed, then braked until it stops, stops at a distance that is a smooth function of
+    its friction level (the work-energy balance).  The fit's standard errors come from the model's
+    Jacobian, so a jump of the modelled stop when it moves from one substep or sample to the next
+    (a creep against the stop after it) would give one parameter an absurdly small error."""
+    from pneumri.identify.friction import simulate_step
+
+    t = np.arange(0.0, 0.6, 2e-3)
+    force = np.where(t < 0.2, 3.0, np.where(t < 0.35, -3.0, 0.0))  # push, brake, balance
+    run = MotionRun(t, np.full(t.size, 0.05), force)
+    coulomb = 0.9 * np.exp(np.linspace(-0.05, 0.05, 2001))  # the stop crosses several samples
+    stops = np.array([simulate_step(run, 0.9, (fc, 0.5, 0.6, 0.04), np.array([0.0, 0.1524]), np.ones(2), 0.1524)[0][-1]
+                      for fc in coulomb])
+    steps = np.diff(stops)
+    assert np.all(steps < 0)  # more friction, shorter run
+    # smooth: neighbouring increments agree to 1 % of an increment (a creep jump is ~100 % or more)
+    assert np.max(np.abs(np.diff(steps))) < 0.01 * np.median(np.abs(steps))
+
+
 def test_friction_levels_and_mass(friction_fit):
     assert abs(friction_fit["friction.coulomb_n"].value / 0.9 - 1.0) < 0.15
     assert abs(friction_fit["friction.stribeck_n"].value / 0.6 - 1.0) < 0.15

@@ -178,17 +178,21 @@ def simulate_step(run: MotionRun, mass_kg: float, law: tuple[float, float, float
             a1 = accel(tc, x, v)
             xm, vm = x + 0.5 * h * v, v + 0.5 * h * a1
             a2 = accel(tc + 0.5 * h, xm, vm)
-            x, v = x + h * vm, v + h * a2
+            v_new = v + h * a2
             tc += h
-            if v * sign < 0.0:  # friction never reverses the motion: it stopped
-                v = 0.0
+            if v_new * sign < 0.0:
+                # friction never reverses the motion: the slider stops within this substep, after
+                # v²/2|a| at the substep's mean deceleration, and stays stuck for the rest of the
+                # sample.  Integrating on from v = 0 instead would creep ½ h² a per substep back
+                # against the stop, and the stop position would jump (by µm) whenever the stop moves
+                # from one substep or sample to the next: a discontinuity in the parameters that
+                # spoils the Jacobian of the fit (a standard error collapsed to 3e-6 N that way)
+                x, v = x - v * v / (2.0 * (v_new - v) / h), 0.0
+            else:
+                x, v = x + h * vm, v_new
             if x <= 0.0 or x >= stroke_m:  # the end stops
                 x, v = min(max(x, 0.0), stroke_m), 0.0
             if v == 0.0:
-                # stuck for the rest of the sample: integrating on from v = 0 would creep x by
-                # ½ h² a per substep against the stop, more the earlier in the sample the stop
-                # fell, so the stop position would jump (µm) as it moves from one sample to the
-                # next -- a discontinuity in the parameters that spoils the Jacobian
                 break
         out[i] = x
         if v == 0.0 and i > k + 1:
