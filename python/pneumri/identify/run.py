@@ -27,7 +27,9 @@ EXPERIMENTS = ("valve", "line", "friction", "mass")
 #: time the precision controller gets to bring the slider to an experiment's point: this plus the
 #: distance from the start rig's initial position at `POSITION_SPEED_M_S` [s]
 POSITION_S = 1.5
-#: the built-in precision controller approaches at 50 mm/s (controllers/precision.toml); planned slower
+#: the built-in precision controller's coarse moves (force pulses from rest, each sized for at most 10 mm,
+#: controllers/precision.toml) cover about 50 mm/s: 145 mm in 2.6 s on desai2011, 3.2 s on the heavier test
+#: rig of tests/python/test_identify_run.py [m/s]; planned slower
 POSITION_SPEED_M_S = 0.04
 #: the experiment starts once the slider has also rested 0.2 s (experiments.rs `rest_s`): time allowed for that [s]
 REST_SLACK_S = 1.0
