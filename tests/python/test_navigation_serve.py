@@ -46,8 +46,11 @@ class Serve:
         return [int(k) for task in Path(f"/proc/{self.proc.pid}/task").iterdir() for k in (task / "children").read_text().split()]
 
     def rig_pid(self) -> int:
+        """The one virtual rig process (it simulates every axis of the robot)."""
         kids = self.rig_pids()
         assert len(kids) == 1, kids
+        cmdline = Path(f"/proc/{kids[0]}/cmdline").read_bytes().split(b"\0")
+        assert b"virtual-rig" in cmdline, cmdline
         return kids[0]
 
     def close(self) -> int:
@@ -183,7 +186,7 @@ def test_cartesian_xyz_reaches_the_target_and_the_log_agrees(serve):
     _command(c, 1, "START_UP")
     st, dt = _status(c, "START_UP")
     assert st.code == 1 and dt < 5
-    assert len(s.rig_pids()) == 3, "one virtual rig per axis"
+    s.rig_pid()  # one virtual rig process for the three axes
     _command(c, 2, "PLANNING")
     # identity first (a target on the robot's own axes), then a rotated, translated calibration
     rot = np.array([[0.0, -1.0, 0.0], [0.6, 0.0, -0.8], [0.8, 0.0, 0.6]])
@@ -255,8 +258,8 @@ def test_cartesian_xyz_rig_killed_mid_move_is_a_hardware_failure_on_every_axis(s
     assert _status(c, "TARGET")[0].code == 1
     _command(c, 20, "MOVE_TO_TARGET")
     c.until(lambda m: m.device == "CURRENT_POSITION")
-    # the rig of one axis dies (which one: whichever the server started second)
-    os.kill(sorted(s.rig_pids())[1], signal.SIGKILL)
+    # the one process that simulates the three axes dies
+    os.kill(s.rig_pid(), signal.SIGKILL)
     m = c.until(lambda m: m.type == "STATUS" and m.content.code == 18, timeout=5.0)
     assert m.device == "CURRENT_STATUS" and "comm" in m.content.text and m.content.text.startswith("axis "), m.content.text
     c.sock.close()
@@ -485,3 +488,83 @@ def test_serve_refuses_a_bad_live_address(tmp_path):
     out = subprocess.run([sys.executable, "-m", "pneumri", "serve", "--live", "127.0.0.1:99999", "--igtl-port", "0"],
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "--live" in out.stderr, out.stderr
+
+
+def _free_port_run(n: int) -> int:
+    """A base port with n consecutive free UDP ports after it (bound and released)."""
+    import socket
+
+    for _ in range(50):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+            probe.bind(("127.0.0.1", 0))
+            base = probe.getsockname()[1]
+        if base + n - 1 > 65535:
+            continue
+        held = []
+        try:
+            for i in range(n):
+                sk = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                held.append(sk)
+                sk.bind(("127.0.0.1", base + i))
+            return base
+        except OSError:
+            continue
+        finally:
+            for sk in held:
+                sk.close()
+    raise AssertionError("no run of free ports")
+
+
+def _start_robot_rig(*flags: str) -> tuple[subprocess.Popen, list[str]]:
+    proc = subprocess.Popen([sys.executable, "-m", "pneumri", "virtual-rig", "--robot", "cartesian-xyz", *flags],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines = [proc.stdout.readline() for _ in range(3)]
+    assert all(f" axis {i} (desai2011) listening on " in line for i, line in enumerate(lines)), (lines, proc.stderr.read() if proc.poll() is not None else "")
+    return proc, [line.strip().rsplit(" ", 1)[-1] for line in lines]
+
+
+def test_virtual_rig_of_a_robot_is_one_process_that_ends_with_any_axis():
+    """`virtual-rig --robot cartesian-xyz`: one process serves the three axes, axis i on
+    port PORT+i (or a free port each for port 0); a SHUTDOWN of one axis ends the
+    process (every axis goes silent together), and so does SIGTERM. (That each axis is
+    its own plant: the cartesian-xyz serve test, whose axes settle at different q.)"""
+    from pneumri import _core
+
+    base = _free_port_run(3)
+    proc, addresses = _start_robot_rig("--address", f"127.0.0.1:{base}", "--quiet")
+    try:
+        assert addresses == [f"127.0.0.1:{base + i}" for i in range(3)]
+        for a in addresses:
+            _core.virtual_rig_request(a, 6, timeout_s=2.0)  # PING: every axis answers
+        _core.virtual_rig_request(addresses[1], 5, timeout_s=2.0)  # SHUTDOWN of the middle axis
+        assert proc.wait(timeout=5) == 0
+        for a in (addresses[0], addresses[2]):
+            with pytest.raises(Exception):
+                _core.virtual_rig_request(a, 6, timeout_s=0.3)
+    finally:
+        proc.kill()
+        proc.wait()
+        proc.stdout.close()
+        proc.stderr.close()
+    proc, addresses = _start_robot_rig("--address", "127.0.0.1:0")
+    try:
+        assert len(set(addresses)) == 3, addresses
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=5) == 0
+        assert proc.stderr.read().count(" stopped after ") == 3
+    finally:
+        proc.kill()
+        proc.wait()
+        proc.stdout.close()
+        proc.stderr.close()
+
+
+def test_virtual_rig_of_a_robot_input_errors_exit_2():
+    for flags, text in [(["--robot", "nope"], "--robot"),
+                        (["--robot", "cartesian-xyz", "--address", "127.0.0.1:65534"], "--address"),
+                        (["--robot", "cartesian-xyz", "--set", "piston.mass_kg=1"], "--set"),
+                        (["--robot", "cartesian-xyz", "--rig-stdin"], "--rig-stdin")]:
+        r = subprocess.run([sys.executable, "-m", "pneumri", "virtual-rig", *flags], capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+        assert r.returncode == 2 and text in r.stderr and "Traceback" not in r.stderr, (flags, r.stderr)
+    r = subprocess.run([sys.executable, "-m", "pneumri", "virtual-rig", "--robot-stdin"], input="[1]", capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "--robot-stdin" in r.stderr and "Traceback" not in r.stderr, r.stderr

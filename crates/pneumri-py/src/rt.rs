@@ -289,6 +289,25 @@ impl PyVirtualRig {
     }
 }
 
+/// Serves several virtual rigs (a robot's axes) in this one process, a thread
+/// each, until any one ends (SHUTDOWN, error, parent gone) or SIGINT/SIGTERM;
+/// then all end (GIL released). Returns each rig's (requests, plant time [s]).
+#[pyfunction]
+#[pyo3(signature = (rigs, parent_pid=None))]
+fn virtual_rig_serve_all(py: Python<'_>, rigs: Vec<PyRefMut<'_, PyVirtualRig>>, parent_pid: Option<u32>) -> PyResult<Vec<(u64, f64)>> {
+    let mut inner = Vec::with_capacity(rigs.len());
+    for mut r in rigs {
+        let mut rig = r.inner.take().ok_or_else(|| PyRuntimeError::new_err("virtual rig already served"))?;
+        if let Some(pid) = parent_pid {
+            rig.watch_parent(pid);
+        }
+        inner.push(rig);
+    }
+    let stop = AtomicBool::new(false);
+    let reports = py.detach(|| virtual_rig::serve_all(&mut inner, &stop)).map_err(rt_err)?;
+    Ok(reports.iter().map(|r| (r.requests, r.plant_time_s)).collect())
+}
+
 /// Sends one protocol request (kind, arg, a, b) to a rig and returns the reply's
 /// (counter, t_s, x_true_m), raising if it does not answer within `timeout_s`.
 #[pyfunction]
@@ -324,6 +343,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(rt_soft_limits, m)?)?;
     m.add_function(wrap_pyfunction!(rt_run, m)?)?;
     m.add_function(wrap_pyfunction!(virtual_rig_request, m)?)?;
+    m.add_function(wrap_pyfunction!(virtual_rig_serve_all, m)?)?;
     m.add_function(wrap_pyfunction!(rt_metrics, m)?)?;
     m.add("RT_TICK_FIELDS", pneumri_rt::log::TICK_FIELDS.to_vec())?;
     m.add("BUILTIN_ROBOTS", BUILTIN_ROBOTS.to_vec())?;

@@ -273,6 +273,11 @@ impl VirtualRig {
 
     /// Serves requests until SHUTDOWN, `stop` or a SIGINT/SIGTERM.
     pub fn serve(&mut self, stop: &AtomicBool) -> Result<ServeReport, RtError> {
+        let never = AtomicBool::new(false);
+        self.serve_until(&StopEither(stop, &never))
+    }
+
+    fn serve_until(&mut self, stop: &StopEither<'_>) -> Result<ServeReport, RtError> {
         let mut buf = [0u8; 256];
         let mut out = [0u8; REPLY_LEN];
         let mut report = ServeReport::default();
@@ -364,6 +369,45 @@ impl VirtualRig {
         }
         report.plant_time_s = self.state.t_s;
         Ok(report)
+    }
+}
+
+/// Serves several rigs in one process (the axes of a robot), each in its own
+/// thread on its own socket, until any one of them ends (SHUTDOWN, a socket
+/// error, its parent gone) or `stop` or a SIGINT/SIGTERM: then every rig stops
+/// (within one socket read timeout), so a loop sees comm loss on all its axes,
+/// as it would had the rigs been one machine that died. Returns each rig's
+/// report in order, or the first rig's error.
+pub fn serve_all(rigs: &mut [VirtualRig], stop: &AtomicBool) -> Result<Vec<ServeReport>, RtError> {
+    // the handler is installed here, before the threads start, so that a signal
+    // arriving while they come up is not lost (each serve nests its own guard)
+    let _signals = crate::stop_early::install();
+    let all_stop = AtomicBool::new(false);
+    let results: Vec<Result<ServeReport, RtError>> = std::thread::scope(|s| {
+        let handles: Vec<_> = rigs
+            .iter_mut()
+            .map(|rig| {
+                let all_stop = &all_stop;
+                s.spawn(move || {
+                    let watch = StopEither(stop, all_stop);
+                    let r = rig.serve_until(&watch);
+                    // one axis ended: the others end too
+                    all_stop.store(true, Ordering::SeqCst);
+                    r
+                })
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap_or_else(|_| Err(RtError::Io("virtual rig: an axis thread panicked".into())))).collect()
+    });
+    results.into_iter().collect()
+}
+
+/// Stop when either flag is set (the caller's, or a sibling axis that ended).
+struct StopEither<'a>(&'a AtomicBool, &'a AtomicBool);
+
+impl StopEither<'_> {
+    fn load(&self, o: Ordering) -> bool {
+        self.0.load(o) || self.1.load(o)
     }
 }
 

@@ -48,6 +48,8 @@ def register(sub) -> None:
     p.add_argument("--tissue", action="store_true", help="put the rig's [tissue] phantom in front of the needle (the force sensor reads the needle force)")
     p.add_argument("--quiet", action="store_true", help="no 'stopped' line on stderr at the end (`pneumri run` starts its rig so)")
     p.add_argument("--rig-stdin", action="store_true", help="read the rig TOML from stdin instead of --rig (`pneumri run` starts its rig so: no temporary file)")
+    p.add_argument("--robot", help="serve every axis of this robot (built-in robot name or robot TOML file) from this one process, axis i on port PORT+i of --address (port 0: a free port each); --set takes axis.N.KEY=VALUE; --fault and --tissue apply to every axis")
+    p.add_argument("--robot-stdin", action="store_true", help="read the robot's axis rigs from stdin, a JSON object {\"name\": ..., \"rigs\": [rig TOML text, ...]} (`pneumri serve` starts its rig so: no temporary file)")
     p.add_argument("--parent-pid", type=int, help="stop serving when process PARENT_PID is no longer this one's parent (`pneumri run` starts its rig so: it dies with the run)")
     p.set_defaults(func=cmd_virtual_rig)
 
@@ -73,6 +75,10 @@ def cmd_virtual_rig(args) -> int:
 
     _checks.address("--address", args.address, allow_port_zero=True)
     faults = [_parse_fault(f) for f in args.fault]
+    if sum(map(bool, (args.rig_stdin, args.robot is not None, args.robot_stdin))) > 1:
+        raise InputError("--rig-stdin, --robot, --robot-stdin: got more than one; allowed: one of them (or none: --rig)")
+    if args.robot is not None or args.robot_stdin:
+        return _serve_robot(args, faults)
     if args.rig_stdin:
         from pneumri import _core as core
         from pneumri.rig import Rig
@@ -93,6 +99,63 @@ def cmd_virtual_rig(args) -> int:
     requests, plant_t = server.serve(parent_pid=args.parent_pid)
     if not args.quiet:
         print(f"virtual rig stopped after {requests} requests, plant time {plant_t:.3f} s", file=sys.stderr)
+    return 0
+
+
+def _robot_rigs_from_stdin(overrides: list[str]) -> tuple[str, list]:
+    """The robot name and its axis rigs from `--robot-stdin`'s JSON."""
+    from pneumri import _core as core
+    from pneumri.rig import Rig
+
+    allowed = 'a JSON object {"name": "...", "rigs": ["rig TOML text", ...]} with one or more rigs'
+    try:
+        data = json.loads(sys.stdin.buffer.read().decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"--robot-stdin: the robot on stdin is not JSON ({exc}); allowed: {allowed}") from None
+    rigs = data.get("rigs") if isinstance(data, dict) else None
+    name = data.get("name") if isinstance(data, dict) else None
+    if not (isinstance(name, str) and isinstance(rigs, list) and rigs and all(isinstance(r, str) for r in rigs)):
+        raise InputError(f"--robot-stdin: got {str(data)[:80]!r}; allowed: {allowed}")
+    if overrides:
+        raise InputError("--set: with --robot-stdin the rigs arrive with their overrides applied; allowed: no --set")
+    return name, [Rig(core.Rig(text, []), f"<stdin axis {i}>") for i, text in enumerate(rigs)]
+
+
+def _serve_robot(args, faults) -> int:
+    """`virtual-rig --robot`: every axis's rig served from this one process (a
+    thread each, `_core.virtual_rig_serve_all`), axis i on port PORT+i (or a free
+    port each for port 0); one line per axis announces its address. The process
+    ends when any axis ends (SHUTDOWN, a fault of the server, the parent gone),
+    so a loop sees comm loss on every axis, as from one machine that died."""
+    from pneumri import _core
+    from pneumri.navigation.robot import load_robot
+
+    if args.robot_stdin:
+        name, rigs = _robot_rigs_from_stdin(args.overrides)
+    else:
+        robot = load_robot(args.robot, args.overrides)
+        name, rigs = robot.name, list(robot.rigs)
+    host, _, port = args.address.rpartition(":")
+    base = int(port)
+    if base and base + len(rigs) - 1 > 65535:
+        raise InputError(f"--address: got {args.address!r}; allowed: a port of at most {65535 - len(rigs) + 1} (the robot's {len(rigs)} axes take ports PORT..PORT+{len(rigs) - 1}), or port 0")
+    servers = []
+    for i, rig in enumerate(rigs):
+        address = f"{host}:{base + i if base else 0}"
+        try:
+            server = _core.VirtualRig(rig._rig, address, args.lockstep, args.tissue)
+        except InputError as exc:
+            raise InputError(f"{exc} (axis {i})") from None
+        for fault_name, t, param in faults:
+            server.plan_fault(fault_name, t, param)
+        servers.append(server)
+    # machine-read by `pneumri serve` (pneumri.rt.runner.start_virtual_robot): one line per axis
+    for i, (rig, server) in enumerate(zip(rigs, servers)):
+        _out(f"virtual rig {name} axis {i} ({rig.name}) listening on {server.address}")
+    reports = _core.virtual_rig_serve_all(servers, parent_pid=args.parent_pid)
+    if not args.quiet:
+        for i, (requests, plant_t) in enumerate(reports):
+            print(f"virtual rig {name} axis {i} stopped after {requests} requests, plant time {plant_t:.3f} s", file=sys.stderr)
     return 0
 
 

@@ -135,10 +135,10 @@ class RtRobot:
     ticks every axis (one controller per axis, built from the same controller file),
     and a fault of any axis puts every axis in the safe state.
 
-    start_up: brings the backend up (the virtual backend: a virtual rig process per axis
-    started for it, as `pneumri run` does) and starts the loop, holding where the axes
-    are; move_to: the axis setpoints; hold: setpoint := measured position (in the loop);
-    emergency: the supervisor's safe state at the next tick (an operator stop); a
+    start_up: brings the backend up (the virtual backend: one virtual rig process that
+    simulates every axis, `pneumri virtual-rig --robot`, started for it as `pneumri run`
+    starts its rig) and starts the loop, holding where the axes are; move_to: the axis
+    setpoints; hold: setpoint := measured position (in the loop); emergency: the supervisor's safe state at the next tick (an operator stop); a
     supervisor fault shows as `RobotState.fault`. A START_UP after the loop has ended
     (an emergency, a fault) starts a new loop; its log gets a numbered name."""
 
@@ -157,8 +157,9 @@ class RtRobot:
         self.logs: list[str] = []
         self.reports: list[dict] = []
         self._run = None
-        #: the virtual rig processes and their addresses, one per axis
-        self._rigs: list[tuple] = []
+        #: the virtual rig process (one for every axis) and each axis's address in it
+        self._rig_proc = None
+        self._rig_addresses: list[str] = []
         self._starters: ThreadPoolExecutor | None = None
 
     # -- lifecycle -----------------------------------------------------------------------------
@@ -172,7 +173,7 @@ class RtRobot:
 
     def start_up(self) -> bool:
         from pneumri import _core
-        from pneumri.rt.runner import start_virtual_rig
+        from pneumri.rt.runner import start_virtual_robot
 
         if self._run is not None and not self._run.state()["ended"]:
             return True
@@ -180,21 +181,13 @@ class RtRobot:
         rigs = self.robot.rigs
         try:
             if self.backend == "virtual":
-                # started side by side (each takes about a second to come up), from threads
-                # that live as long as the robot: a rig dies with the thread that started it
-                # (its parent-death signal), as it dies with a killed server
+                # one process simulates every axis; started from a thread that lives as long
+                # as the robot: the rig dies with the thread that started it (its
+                # parent-death signal), as it dies with a killed server
                 if self._starters is None:
-                    self._starters = ThreadPoolExecutor(len(rigs), thread_name_prefix="virtual-rig")
-                errors = []
-                for f in [self._starters.submit(start_virtual_rig, r) for r in rigs]:
-                    try:
-                        proc, address, _ = f.result()
-                        self._rigs.append((proc, address))
-                    except Exception as exc:
-                        errors.append(exc)
-                if errors:
-                    raise errors[0]
-            addresses = [a for _, a in self._rigs] or [None] * len(rigs)
+                    self._starters = ThreadPoolExecutor(1, thread_name_prefix="virtual-rig")
+                self._rig_proc, self._rig_addresses = self._starters.submit(start_virtual_robot, self.robot.name, rigs).result()
+            addresses = self._rig_addresses or [None] * len(rigs)
             log = self._log_path()
             self._run = _core.rt_start(rigs[0]._rig, self.controller._cfg, backend=self.backend, address=addresses[0],
                                        log=log, controller_name=self.controller_name, live=self.live,
@@ -233,9 +226,10 @@ class RtRobot:
             except Exception as exc:
                 self.reports.append({"error": str(exc)})
             self._run = None
-        for proc, address in self._rigs:
-            stop_virtual_rig(proc, address, "")
-        self._rigs = []
+        if self._rig_proc is not None:
+            # a SHUTDOWN to one axis ends the whole process
+            stop_virtual_rig(self._rig_proc, self._rig_addresses[0], "")
+        self._rig_proc, self._rig_addresses = None, []
 
     def stop_signalled(self) -> bool:
         """SIGINT/SIGTERM arrived while the loop ran (the loop's handler took it: an

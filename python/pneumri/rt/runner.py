@@ -1,6 +1,6 @@
 """Running a controller on a rig in real time from Python: `run` (a `Trace`
 of the run's ticks), `run_report` (the loop's report only), and the virtual
-rig process they start (`start_virtual_rig`, `stop_virtual_rig`). The
+rig process they start (`start_virtual_rig`, `start_virtual_robot`, `stop_virtual_rig`). The
 `pneumri run` command (pneumri.cli.rt) is a thin layer over `run_report`."""
 
 from __future__ import annotations
@@ -65,6 +65,35 @@ def start_virtual_rig(rig, faults: list[str] = (), timeout_s: float = 20.0, *, l
         proc.kill()
         raise RigFault(f"the virtual rig did not start (exit code {proc.wait()})")
     return proc, line.strip().rsplit(" ", 1)[-1], ""
+
+
+def start_virtual_robot(name: str, rigs) -> tuple[subprocess.Popen, list[str]]:
+    """Starts ONE `python -m pneumri virtual-rig --robot-stdin` process that
+    simulates every axis of a robot (`rigs`: one rig per axis, overrides applied),
+    each axis on its own free loopback port. Returns (process, the axes' addresses).
+
+    The rigs go through the child's stdin as for `start_virtual_rig`; the child
+    dies with this process's starting thread (`--parent-pid`) and on
+    SIGINT/SIGTERM, and any one axis that ends (SHUTDOWN, a fault of the server)
+    ends them all, so the loop sees comm loss on every axis."""
+    import json
+
+    cmd = [sys.executable, "-m", "pneumri", "virtual-rig", "--robot-stdin", "--address", "127.0.0.1:0", "--quiet",
+           "--parent-pid", str(os.getpid())]
+    proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        proc.stdin.write(json.dumps({"name": name, "rigs": [r.to_toml() for r in rigs]}))
+        proc.stdin.close()
+    except BrokenPipeError:
+        pass
+    addresses = []
+    for _ in rigs:
+        line = proc.stdout.readline() if proc.stdout else ""
+        if " listening on " not in line:
+            proc.kill()
+            raise RigFault(f"the virtual rig of robot {name} did not start (exit code {proc.wait()})")
+        addresses.append(line.strip().rsplit(" ", 1)[-1])
+    return proc, addresses
 
 
 def stop_virtual_rig(proc: subprocess.Popen, address: str, rig_path: str) -> None:
