@@ -239,7 +239,7 @@ class RtRobot:
         return bool(self._run.state()["stop_signalled"])
 
     def close(self) -> None:
-        """Safe state, the loop ended, the virtual rigs stopped."""
+        """Safe state, the loop ended, the virtual rig stopped."""
         self._end_run()
         if self._starters is not None:
             self._starters.shutdown()
