@@ -596,3 +596,48 @@ fn io_status(e: &std::io::Error) -> Status {
         _ => Status::Error("comm_error"),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn three_rigs() -> Vec<VirtualRig> {
+        let rig = Rig::builtin("desai2011", &[("hardware.rt_priority".to_string(), "0".to_string())]).unwrap().unwrap();
+        (0..3).map(|_| VirtualRig::bind(&rig, "127.0.0.1:0").unwrap()).collect()
+    }
+
+    fn ping(address: &str) -> bool {
+        send_request(address, Request { kind: kind::PING, seq: 1, arg: 0, a: f64::NAN, b: f64::NAN }, Duration::from_millis(300)).is_ok()
+    }
+
+    #[test]
+    fn serve_all_ends_every_rig_when_one_is_shut_down() {
+        let mut rigs = three_rigs();
+        let addresses: Vec<String> = rigs.iter().map(|r| r.local_addr().to_string()).collect();
+        let stop = AtomicBool::new(false);
+        std::thread::scope(|s| {
+            let served = s.spawn(|| serve_all(&mut rigs, &stop));
+            assert!(addresses.iter().all(|a| ping(a)), "every axis answers");
+            let t0 = std::time::Instant::now();
+            send_request(&addresses[1], Request { kind: kind::SHUTDOWN, seq: 2, arg: 0, a: f64::NAN, b: f64::NAN }, Duration::from_secs(1)).unwrap();
+            let reports = served.join().unwrap().unwrap();
+            // the others stop within their socket read timeout (50 ms), not at the caller's stop
+            assert!(t0.elapsed() < Duration::from_secs(1), "{:?}", t0.elapsed());
+            assert_eq!(reports.iter().map(|r| r.requests).collect::<Vec<_>>(), vec![1, 2, 1]);
+        });
+        assert!(!stop.load(Ordering::Relaxed));
+        assert!(!ping(&addresses[0]) && !ping(&addresses[2]), "no axis serves after one ended");
+    }
+
+    #[test]
+    fn serve_all_ends_at_the_callers_stop() {
+        let mut rigs = three_rigs();
+        let stop = AtomicBool::new(false);
+        std::thread::scope(|s| {
+            let served = s.spawn(|| serve_all(&mut rigs, &stop));
+            std::thread::sleep(Duration::from_millis(100));
+            stop.store(true, Ordering::Relaxed);
+            assert_eq!(served.join().unwrap().unwrap().len(), 3);
+        });
+    }
+}
