@@ -12,7 +12,10 @@ import sys as _sys
 # blocked (pending) from the first line of the package until the Rust runner has
 # installed its stop handler, so an early Ctrl-C is an operator stop at the first
 # tick instead of a traceback or a lost signal (pneumri.cli.rt.cmd_run, docs/rt.md).
-if _sys.argv[1:2] == ["run"]:
+# `pneumri virtual-rig` likewise, until its serve loop's handler is in: every thread
+# started before then (numpy's) inherits the block, so a stop signal cannot land on
+# one of them and kill the process by the default action.
+if _sys.argv[1:2] in (["run"], ["virtual-rig"]):
     import _signal
 
     _signal.pthread_sigmask(_signal.SIG_BLOCK, {_signal.SIGINT, _signal.SIGTERM})

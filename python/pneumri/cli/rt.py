@@ -149,10 +149,17 @@ def _serve_robot(args, faults) -> int:
         for fault_name, t, param in faults:
             server.plan_fault(fault_name, t, param)
         servers.append(server)
-    # machine-read by `pneumri serve` (pneumri.rt.runner.start_virtual_robot): one line per axis
-    for i, (rig, server) in enumerate(zip(rigs, servers)):
-        _out(f"virtual rig {name} axis {i} ({rig.name}) listening on {server.address}")
-    reports = _core.virtual_rig_serve_all(servers, parent_pid=args.parent_pid)
+    # SIGINT/SIGTERM stay pending from before the addresses are announced until the Rust
+    # side has installed its stop handler (and unblocks them): a stop sent as soon as the
+    # lines arrive ends every axis cleanly instead of killing the process by the default action
+    signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
+    try:
+        # machine-read by `pneumri serve` (pneumri.rt.runner.start_virtual_robot): one line per axis
+        for i, (rig, server) in enumerate(zip(rigs, servers)):
+            _out(f"virtual rig {name} axis {i} ({rig.name}) listening on {server.address}")
+        reports = _core.virtual_rig_serve_all(servers, parent_pid=args.parent_pid)
+    finally:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
     if not args.quiet:
         for i, (requests, plant_t) in enumerate(reports):
             print(f"virtual rig {name} axis {i} stopped after {requests} requests, plant time {plant_t:.3f} s", file=sys.stderr)
