@@ -273,6 +273,11 @@ impl VirtualRig {
 
     /// Serves requests until SHUTDOWN, `stop` or a SIGINT/SIGTERM.
     pub fn serve(&mut self, stop: &AtomicBool) -> Result<ServeReport, RtError> {
+        let never = AtomicBool::new(false);
+        self.serve_until(&StopEither(stop, &never))
+    }
+
+    fn serve_until(&mut self, stop: &StopEither<'_>) -> Result<ServeReport, RtError> {
         let mut buf = [0u8; 256];
         let mut out = [0u8; REPLY_LEN];
         let mut report = ServeReport::default();
@@ -364,6 +369,45 @@ impl VirtualRig {
         }
         report.plant_time_s = self.state.t_s;
         Ok(report)
+    }
+}
+
+/// Serves several rigs in one process (the axes of a robot), each in its own
+/// thread on its own socket, until any one of them ends (SHUTDOWN, a socket
+/// error, its parent gone) or `stop` or a SIGINT/SIGTERM: then every rig stops
+/// (within one socket read timeout), so a loop sees comm loss on all its axes,
+/// as it would had the rigs been one machine that died. Returns each rig's
+/// report in order, or the first rig's error.
+pub fn serve_all(rigs: &mut [VirtualRig], stop: &AtomicBool) -> Result<Vec<ServeReport>, RtError> {
+    // the handler is installed here, before the threads start, so that a signal
+    // arriving while they come up is not lost (each serve nests its own guard)
+    let _signals = crate::stop_early::install();
+    let all_stop = AtomicBool::new(false);
+    let results: Vec<Result<ServeReport, RtError>> = std::thread::scope(|s| {
+        let handles: Vec<_> = rigs
+            .iter_mut()
+            .map(|rig| {
+                let all_stop = &all_stop;
+                s.spawn(move || {
+                    let watch = StopEither(stop, all_stop);
+                    let r = rig.serve_until(&watch);
+                    // one axis ended: the others end too
+                    all_stop.store(true, Ordering::SeqCst);
+                    r
+                })
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap_or_else(|_| Err(RtError::Io("virtual rig: an axis thread panicked".into())))).collect()
+    });
+    results.into_iter().collect()
+}
+
+/// Stop when either flag is set (the caller's, or a sibling axis that ended).
+struct StopEither<'a>(&'a AtomicBool, &'a AtomicBool);
+
+impl StopEither<'_> {
+    fn load(&self, o: Ordering) -> bool {
+        self.0.load(o) || self.1.load(o)
     }
 }
 
@@ -550,5 +594,50 @@ fn io_status(e: &std::io::Error) -> Status {
         std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut | std::io::ErrorKind::Interrupted => Status::NoData,
         std::io::ErrorKind::ConnectionRefused | std::io::ErrorKind::ConnectionReset => Status::Error("comm_lost"),
         _ => Status::Error("comm_error"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn three_rigs() -> Vec<VirtualRig> {
+        let rig = Rig::builtin("desai2011", &[("hardware.rt_priority".to_string(), "0".to_string())]).unwrap().unwrap();
+        (0..3).map(|_| VirtualRig::bind(&rig, "127.0.0.1:0").unwrap()).collect()
+    }
+
+    fn ping(address: &str) -> bool {
+        send_request(address, Request { kind: kind::PING, seq: 1, arg: 0, a: f64::NAN, b: f64::NAN }, Duration::from_millis(300)).is_ok()
+    }
+
+    #[test]
+    fn serve_all_ends_every_rig_when_one_is_shut_down() {
+        let mut rigs = three_rigs();
+        let addresses: Vec<String> = rigs.iter().map(|r| r.local_addr().to_string()).collect();
+        let stop = AtomicBool::new(false);
+        std::thread::scope(|s| {
+            let served = s.spawn(|| serve_all(&mut rigs, &stop));
+            assert!(addresses.iter().all(|a| ping(a)), "every axis answers");
+            let t0 = std::time::Instant::now();
+            send_request(&addresses[1], Request { kind: kind::SHUTDOWN, seq: 2, arg: 0, a: f64::NAN, b: f64::NAN }, Duration::from_secs(1)).unwrap();
+            let reports = served.join().unwrap().unwrap();
+            // the others stop within their socket read timeout (50 ms), not at the caller's stop
+            assert!(t0.elapsed() < Duration::from_secs(1), "{:?}", t0.elapsed());
+            assert_eq!(reports.iter().map(|r| r.requests).collect::<Vec<_>>(), vec![1, 2, 1]);
+        });
+        assert!(!stop.load(Ordering::Relaxed));
+        assert!(!ping(&addresses[0]) && !ping(&addresses[2]), "no axis serves after one ended");
+    }
+
+    #[test]
+    fn serve_all_ends_at_the_callers_stop() {
+        let mut rigs = three_rigs();
+        let stop = AtomicBool::new(false);
+        std::thread::scope(|s| {
+            let served = s.spawn(|| serve_all(&mut rigs, &stop));
+            std::thread::sleep(Duration::from_millis(100));
+            stop.store(true, Ordering::Relaxed);
+            assert_eq!(served.join().unwrap().unwrap().len(), 3);
+        });
     }
 }
