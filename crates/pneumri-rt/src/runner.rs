@@ -701,7 +701,10 @@ fn run_loop(
         }
         end.ticks += 1;
         tick += 1;
-        if axes.iter().all(|a| a.vented) || (fault.is_none() && !all_live && t + 0.5 * period_s >= profile.end_s) {
+        // a profile's run ends on its scheduled last tick, t_k = k·T with k = expected − 1 (as
+        // `simulate`'s), whatever the wake-up's lateness: a late wake-up neither ends it early
+        let scheduled = end.ticks + end.skipped_ticks;
+        if axes.iter().all(|a| a.vented) || (fault.is_none() && !all_live && scheduled >= expected) {
             break;
         }
         deadline += period_ns;
@@ -710,7 +713,11 @@ fn run_loop(
             end.overruns += 1;
             consecutive += 1;
             if after > deadline + period_ns {
-                let skip = (after - deadline) / period_ns;
+                let mut skip = (after - deadline) / period_ns;
+                // ... nor skips past its last tick (which then runs late)
+                if !all_live {
+                    skip = skip.min(expected.saturating_sub(scheduled + 1) as i64);
+                }
                 deadline += skip * period_ns;
                 end.skipped_ticks += skip as u64;
             }

@@ -99,6 +99,17 @@ fn a_late_tick_is_an_overrun_and_a_whole_period_late_skips_to_the_next_future_de
 }
 
 #[test]
+fn a_run_ends_on_its_scheduled_last_tick_however_late_the_wake_ups_near_the_end() {
+    // 0.1 s: ticks 0..=50. Tick 47 works 4.5 T: d48..d50 have passed when it ends, but the
+    // last tick is never skipped (d48, d49 are; d50 runs late). Tick 49 of another run wakes
+    // 0.9 T late (tick 48 works 1.9 T): the run does not end early on its late wall time.
+    let r = run_with(|k| if k == 47 { PERIOD_NS * 9 / 2 } else { 0 }, 0.1);
+    assert_eq!((r.ticks + r.skipped_ticks, r.skipped_ticks, r.fault), (51, 2, None));
+    let r = run_with(|k| if k == 48 { PERIOD_NS * 19 / 10 } else { 0 }, 0.1);
+    assert_eq!((r.ticks, r.skipped_ticks, r.fault), (51, 0, None));
+}
+
+#[test]
 fn consecutive_overruns_trip_the_supervisor() {
     // every tick takes 1.5 T: each ends after the next deadline (the loop falls
     // behind and skips, but never catches up)
