@@ -10,7 +10,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::line_distributed::{DistributedLine, Inlet, LineParams};
+use crate::line_distributed::{DistributedLine, Inlet, LineParams, ValveOrifice};
 use crate::pressure::{advance_lead_lag, Cascade, CascadeState, HeldDelay, LeadLag, QueueFull};
 
 /// Which transmission-line model the plant uses.
@@ -123,6 +123,9 @@ pub struct DistributedChannel {
     pub steps_per_line_step: u32,
     /// steps taken since the last line step
     phase: u32,
+    /// the valve's flow capacity (`valve.flow_model = "iso6358"`); none: the
+    /// valve outlet is the line's inlet pressure (`"pressure_lag"`)
+    pub orifice: Option<ValveOrifice>,
 }
 
 impl DistributedChannel {
@@ -134,12 +137,19 @@ impl DistributedChannel {
             line: Box::new(DistributedLine::new(params, pressure_pa + atmospheric_pa, volume_m3)?),
             steps_per_line_step: 1,
             phase: 0,
+            orifice: None,
         })
     }
 
     /// The line stepped once every `steps` steps (at least 1).
     pub fn with_line_step(mut self, steps: u32) -> Self {
         self.steps_per_line_step = steps.max(1);
+        self
+    }
+
+    /// The valve's outlet flow limited by `orifice` (ISO 6358), or not (`None`).
+    pub fn with_orifice(mut self, orifice: Option<ValveOrifice>) -> Self {
+        self.orifice = orifice;
         self
     }
 }
@@ -188,7 +198,11 @@ impl Line for DistributedChannel {
             // over it (the outlet's mean over the step was tried: no more accurate)
             let line_step = h * self.steps_per_line_step as f64;
             let outlet = k.cascade.valve.output(command_pa, self.w_valve);
-            self.line.step_line(line_step, Inlet::Pressure(outlet + k.atmospheric_pa), volume_m3);
+            let inlet = match self.orifice {
+                None => Inlet::Pressure(outlet + k.atmospheric_pa),
+                Some(orifice) => Inlet::Orifice(outlet + k.atmospheric_pa, orifice),
+            };
+            self.line.step_line(line_step, inlet, volume_m3);
         }
         self.phase = (self.phase + 1) % self.steps_per_line_step;
         // the chamber follows the piston at every step, with the line's end flow held
@@ -302,10 +316,30 @@ pub fn distributed_step_response(
     dt_s: f64,
     sample_dt_s: f64,
 ) -> Result<(Vec<f64>, Vec<f64>)> {
+    distributed_step_response_through(p, mean_pressure_abs_pa, end_volume_m3, step_pa, valve, None, duration_s, dt_s, sample_dt_s)
+}
+
+/// [`distributed_step_response`] with the valve's outlet flow limited by
+/// `orifice` (ISO 6358), or not (`None`).
+#[allow(clippy::too_many_arguments)]
+pub fn distributed_step_response_through(
+    p: &LineParams,
+    mean_pressure_abs_pa: f64,
+    end_volume_m3: f64,
+    step_pa: f64,
+    valve: Option<LeadLag>,
+    orifice: Option<ValveOrifice>,
+    duration_s: f64,
+    dt_s: f64,
+    sample_dt_s: f64,
+) -> Result<(Vec<f64>, Vec<f64>)> {
+    if let Some(o) = &orifice {
+        o.validate()?;
+    }
     crate::line_distributed::check_step_response(p, mean_pressure_abs_pa, end_volume_m3, step_pa, duration_s, dt_s)?;
     // absolute pressures throughout: no atmosphere to add
     let k = LineConstants { cascade: Cascade { valve: valve.unwrap_or(IDENTITY), line: IDENTITY }, delay_s: 0.0, substep_decay: (0.0, 0.0), atmospheric_pa: 0.0 };
-    let mut channel = DistributedChannel::steady(p, mean_pressure_abs_pa, 0.0, end_volume_m3)?;
+    let mut channel = DistributedChannel::steady(p, mean_pressure_abs_pa, 0.0, end_volume_m3)?.with_orifice(orifice);
     let every = ((sample_dt_s / dt_s).round() as usize).max(1);
     step_response(&mut channel, &k, mean_pressure_abs_pa, mean_pressure_abs_pa + step_pa, end_volume_m3, duration_s, dt_s, every)
 }

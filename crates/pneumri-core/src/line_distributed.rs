@@ -159,6 +159,68 @@ pub enum Inlet {
     Pressure(f64),
     /// a sealed end: no flow through the inlet face
     Closed,
+    /// a flow-limited valve: an ISO 6358 restriction between the valve's
+    /// regulated pressure (absolute, Pa) and the first cell (see [`orifice_mass_flow`])
+    Orifice(f64, ValveOrifice),
+}
+
+/// Density of the ISO 8778 standard reference atmosphere (20 °C, 100 kPa, 65 % RH)
+/// at which ISO 6358 sonic conductances are stated, kg/m³.
+pub const ISO6358_REFERENCE_DENSITY_KG_M3: f64 = 1.185;
+/// Temperature of the ISO 8778 standard reference atmosphere, K.
+pub const ISO6358_REFERENCE_TEMPERATURE_K: f64 = 293.15;
+
+/// The flow capacity of a valve's outlet after ISO 6358.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ValveOrifice {
+    /// sonic conductance C at standard reference conditions, m³/(s Pa)
+    pub sonic_conductance_m3_s_pa: f64,
+    /// critical pressure ratio b (downstream/upstream at the onset of choking), -
+    pub critical_pressure_ratio: f64,
+}
+
+impl ValveOrifice {
+    /// Checks both fields (C > 0, 0 ≤ b < 1); names the first bad one.
+    pub fn validate(&self) -> Result<()> {
+        check_span("valve.sonic_conductance_m3_s_pa", self.sonic_conductance_m3_s_pa, 1e-3)?;
+        let b = self.critical_pressure_ratio;
+        if !(b.is_finite() && (0.0..1.0).contains(&b)) {
+            return Err(Error::input("valve.critical_pressure_ratio", b, "a number in [0, 1)"));
+        }
+        Ok(())
+    }
+}
+
+/// ISO 6358 mass flow through a restriction from `p_up` to `p_down` (absolute, Pa,
+/// `p_down ≤ p_up`) with gas at `t_up_k` upstream, kg/s:
+/// ṁ = C p_up ρ0 √(T0/T) φ(r), r = p_down/p_up, φ = 1 when choked (r ≤ b),
+/// φ = √(1 − ((r − b)/(1 − b))²) otherwise.
+pub fn iso6358_mass_flow(orifice: &ValveOrifice, p_up: f64, p_down: f64, t_up_k: f64) -> f64 {
+    if !(p_up > 0.0) || p_down >= p_up {
+        return 0.0;
+    }
+    let b = orifice.critical_pressure_ratio;
+    let r = (p_down / p_up).max(0.0);
+    let phi = if r <= b {
+        1.0
+    } else {
+        let x = (r - b) / (1.0 - b);
+        (1.0 - x * x).max(0.0).sqrt()
+    };
+    orifice.sonic_conductance_m3_s_pa * p_up * ISO6358_REFERENCE_DENSITY_KG_M3 * (ISO6358_REFERENCE_TEMPERATURE_K / t_up_k).sqrt() * phi
+}
+
+/// Signed mass flow (positive into the line) of a valve that regulates toward
+/// `valve_pa`: from the supply side when the line's first cell `line_pa` is below
+/// it, to exhaust when above, through the same restriction; the regulated
+/// pressure is the upstream node of an inflow (gas at `t_supply_k`) and the
+/// downstream node of an outflow (gas at the cell's `t_line_k`).
+pub fn orifice_mass_flow(orifice: &ValveOrifice, valve_pa: f64, line_pa: f64, t_supply_k: f64, t_line_k: f64) -> f64 {
+    if valve_pa >= line_pa {
+        iso6358_mass_flow(orifice, valve_pa, line_pa, t_supply_k)
+    } else {
+        -iso6358_mass_flow(orifice, line_pa, valve_pa, t_line_k)
+    }
 }
 
 /// The state of one distributed line with its end chamber.
@@ -328,6 +390,11 @@ impl DistributedLine {
                 self.inlet_open = false;
                 self.flow[0] = 0.0;
             }
+            Inlet::Orifice(p, _) => {
+                // face 0 follows the flow law (set after the other faces), not the momentum balance
+                self.p_in = p;
+                self.inlet_open = false;
+            }
         }
         // chamber temperature of the last state, the upwind temperature of an outflow
         let t_ch = self.p_ch * self.v_ch / (self.m_ch * r);
@@ -370,6 +437,9 @@ impl DistributedLine {
             } else {
                 self.flow[k] = q + dt * drive;
             }
+        }
+        if let Inlet::Orifice(p_valve, orifice) = inlet {
+            self.flow[0] = self.implicit_orifice_flow(dt, p_valve, &orifice);
         }
 
         // 2. upwind enthalpy flows q·T with the old temperatures
@@ -415,6 +485,38 @@ impl DistributedLine {
         } else {
             self.enthalpy[n]
         };
+    }
+
+    /// Face 0's flow through `orifice` over a line step, backward Euler in the
+    /// first cell's pressure: the flow law is stiff near r = 1 (dφ/dr → ∞), so the
+    /// explicit flow would overshoot the valve pressure; the flow q solving
+    /// q = ṁ(p_valve, p0 + dt k (q − q1)), k = γ R T0 / V_c, is monotone in q and
+    /// bracketed by the explicit flow and the flow that brings p0 to p_valve.
+    fn implicit_orifice_flow(&self, dt: f64, p_valve: f64, orifice: &ValveOrifice) -> f64 {
+        let t_cell = if self.isothermal { self.t0 } else { self.temp[0] };
+        let k = self.gamma * self.r_gas * t_cell / self.cell_volume;
+        let p0 = self.pres[0];
+        let q1 = self.flow[1];
+        let residual = |q: f64| q - orifice_mass_flow(orifice, p_valve, p0 + dt * k * (q - q1), self.t0, t_cell);
+        // the residual grows with q: widen a bracket around the explicit flow until it holds the root
+        let explicit = orifice_mass_flow(orifice, p_valve, p0, self.t0, t_cell);
+        let mut width = explicit.abs() + ((p_valve - p0) / (dt * k)).abs() + q1.abs() + f64::MIN_POSITIVE;
+        let (mut lo, mut hi) = (explicit - width, explicit + width);
+        for _ in 0..60 {
+            if residual(lo) <= 0.0 && residual(hi) >= 0.0 {
+                break;
+            }
+            width *= 2.0;
+            if residual(lo) > 0.0 { lo -= width } else { hi += width }
+        }
+        for _ in 0..80 {
+            let mid = 0.5 * (lo + hi);
+            if residual(mid) < 0.0 { lo = mid } else { hi = mid }
+            if hi - lo <= 1e-12 * hi.abs().max(lo.abs()) {
+                break;
+            }
+        }
+        0.5 * (lo + hi)
     }
 
     /// The chamber over `dt` (at most the line step) with the end face's

@@ -141,6 +141,7 @@ fn compile_plant(rig: &Rig) -> Plant {
         bristle: Bristle { stiffness_n_per_m: f.bristle_stiffness_n_per_m, damping_n_s_per_m: f.bristle_damping_n_s_per_m },
         breakaway_spread: f.breakaway_spread,
         valve_deadband_pa: rig.valve.deadband_pa,
+        valve_orifice: rig.valve.orifice().expect("the valve section was validated with the rig"),
         valve_hysteresis_pa: rig.valve.hysteresis_pa,
         pressure_noise_pa: rig.supply.pressure_noise_pa,
         seed: rig.simulation.seed,

@@ -35,7 +35,7 @@ use crate::error::{check_range, check_span, Error, Result};
 use crate::daq::CommandPath;
 use crate::friction::{Bristle, FrictionLaw, FrictionMemory, FrictionModel};
 use crate::line::{ChannelLine, DistributedChannel, FoptdLine, Line, LineConstants};
-use crate::line_distributed::LineParams;
+use crate::line_distributed::{LineParams, ValveOrifice};
 use crate::pressure::{Cascade, CascadeState, ValveBacklash};
 use crate::rng;
 use crate::friction::interp_clamped;
@@ -70,6 +70,8 @@ pub struct Plant {
     pub breakaway_spread: f64,
     /// valve dead band [Pa]
     pub valve_deadband_pa: f64,
+    /// the valve's flow capacity on a distributed line (`valve.flow_model = "iso6358"`)
+    pub valve_orifice: Option<ValveOrifice>,
     /// valve backlash width [Pa]
     pub valve_hysteresis_pa: f64,
     /// standard deviation of the chamber pressure noise [Pa]
@@ -199,7 +201,8 @@ impl Plant {
                 LineModel::Distributed => ChannelLine::Distributed(
                     DistributedChannel::steady(&self.line_params, pressures[i], self.atmospheric_pa, volumes[i])
                         .expect("line parameters were validated with the rig")
-                        .with_line_step(self.substeps_per_line_step()),
+                        .with_line_step(self.substeps_per_line_step())
+                        .with_orifice(self.valve_orifice),
                 ),
             },
         };
@@ -697,6 +700,28 @@ pub struct Valve {
     /// backlash-type hysteresis of the pressure response, full width (0: none) [Pa]
     #[serde(default)]
     pub hysteresis_pa: f64,
+    /// what feeds the distributed line: eq. (1)'s pressure directly, or through
+    /// the valve's flow capacity (ISO 6358); the foptd line ignores it
+    #[serde(default)]
+    pub flow_model: ValveFlowModel,
+    /// ISO 6358 sonic conductance C at standard reference conditions, for `iso6358` [m³/(s Pa)]
+    #[serde(default)]
+    pub sonic_conductance_m3_s_pa: Option<f64>,
+    /// ISO 6358 critical pressure ratio b, for `iso6358` [-]
+    #[serde(default)]
+    pub critical_pressure_ratio: Option<f64>,
+}
+
+/// How the valve's outlet feeds the distributed line (`valve.flow_model`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ValveFlowModel {
+    /// the line's inlet is at eq. (1)'s pressure: unlimited flow
+    #[default]
+    PressureLag,
+    /// eq. (1)'s pressure feeds the line through an ISO 6358 restriction
+    #[serde(rename = "iso6358")]
+    Iso6358,
 }
 
 impl Piston {
@@ -747,7 +772,34 @@ impl Valve {
         check_span("valve.max_pressure_pa", v.max_pressure_pa, 1e7)?;
         check_range("valve.deadband_pa", v.deadband_pa, 0.0, 0.1 * v.max_pressure_pa)?;
         check_range("valve.hysteresis_pa", v.hysteresis_pa, 0.0, 0.1 * v.max_pressure_pa)?;
+        self.orifice()?;
         Ok(())
+    }
+
+    /// The valve's flow capacity when `flow_model = "iso6358"` (both keys then
+    /// required and checked), `None` for `"pressure_lag"` (both keys then refused).
+    pub fn orifice(&self) -> Result<Option<ValveOrifice>> {
+        match self.flow_model {
+            ValveFlowModel::PressureLag => {
+                for (key, value) in [("valve.sonic_conductance_m3_s_pa", self.sonic_conductance_m3_s_pa), ("valve.critical_pressure_ratio", self.critical_pressure_ratio)] {
+                    if let Some(x) = value {
+                        return Err(Error::input(key, x, "absent unless valve.flow_model = \"iso6358\""));
+                    }
+                }
+                Ok(None)
+            }
+            ValveFlowModel::Iso6358 => {
+                let need = |key: &str, value: Option<f64>| {
+                    value.ok_or_else(|| Error::input(key, "missing", "a number (required by valve.flow_model = \"iso6358\")"))
+                };
+                let orifice = ValveOrifice {
+                    sonic_conductance_m3_s_pa: need("valve.sonic_conductance_m3_s_pa", self.sonic_conductance_m3_s_pa)?,
+                    critical_pressure_ratio: need("valve.critical_pressure_ratio", self.critical_pressure_ratio)?,
+                };
+                orifice.validate()?;
+                Ok(Some(orifice))
+            }
+        }
     }
 }
 

@@ -1,0 +1,113 @@
+//! The flow-limited valve of the distributed plant (issue 12 item 5):
+//! `valve.flow_model = "iso6358"`, the ISO 6358 flow law and the rig keys.
+
+use pneumri_core::line::distributed_step_response_through;
+use pneumri_core::line_distributed::{iso6358_mass_flow, time_step_limit, LineParams, ValveOrifice, ISO6358_REFERENCE_DENSITY_KG_M3};
+use pneumri_core::{Error, Rig};
+
+fn orifice(c: f64, b: f64) -> ValveOrifice {
+    ValveOrifice { sonic_conductance_m3_s_pa: c, critical_pressure_ratio: b }
+}
+
+fn line(cells: usize) -> LineParams {
+    let rig = Rig::builtin("desai2011", &[]).unwrap().unwrap();
+    LineParams { cells, ..rig.distributed_line_params() }
+}
+
+#[test]
+fn choked_flow_is_independent_of_the_downstream_pressure_and_is_c_p_rho0() {
+    let o = orifice(2e-8, 0.3);
+    let p_up = 600e3;
+    // at the reference temperature the choked flow is C p_up ρ0 (ISO 6358 eq. for r ≤ b)
+    let expected = 2e-8 * p_up * ISO6358_REFERENCE_DENSITY_KG_M3;
+    for p_down in [0.0, 50e3, 100e3, 179e3, 0.3 * p_up] {
+        let q = iso6358_mass_flow(&o, p_up, p_down, 293.15);
+        assert!((q / expected - 1.0).abs() < 1e-12, "p_down {p_down}: {q} vs {expected}");
+    }
+    // a hotter gas is less dense: ṁ ∝ √(T0/T)
+    let hot = iso6358_mass_flow(&o, p_up, 0.0, 4.0 * 293.15);
+    assert!((hot / expected - 0.5).abs() < 1e-12);
+    // above b it falls, to zero at r = 1
+    assert!(iso6358_mass_flow(&o, p_up, 0.5 * p_up, 293.15) < expected);
+    assert_eq!(iso6358_mass_flow(&o, p_up, p_up, 293.15), 0.0);
+}
+
+#[test]
+fn the_mass_flow_is_continuous_at_the_critical_ratio() {
+    for b in [0.0, 0.2, 0.528, 0.9] {
+        let o = orifice(1e-8, b);
+        let p_up = 500e3;
+        let at = iso6358_mass_flow(&o, p_up, b * p_up, 293.15);
+        let above = iso6358_mass_flow(&o, p_up, (b + 1e-9) * p_up, 293.15);
+        assert!((above / at - 1.0).abs() < 1e-6, "b {b}: {at} → {above}");
+        // and the subsonic branch is the ellipse: at r = (1 + b)/2, φ = √(3)/2
+        let mid = iso6358_mass_flow(&o, p_up, 0.5 * (1.0 + b) * p_up, 293.15);
+        assert!((mid / at - 0.75f64.sqrt()).abs() < 1e-12, "b {b}");
+    }
+}
+
+/// End-pressure step response (1.0 = settled) of the rig's line closed by 20 cm³.
+fn response(o: Option<ValveOrifice>) -> (Vec<f64>, Vec<f64>) {
+    let p = line(40);
+    let dt = 0.9 * time_step_limit(&p).unwrap();
+    distributed_step_response_through(&p, 377e3, 20e-6, 50e3, None, o, 0.8, dt, 1e-3).unwrap()
+}
+
+fn time_to(t: &[f64], y: &[f64], level: f64) -> f64 {
+    t[y.iter().position(|&v| v >= level).expect("never reached")]
+}
+
+#[test]
+fn a_large_conductance_approaches_the_pressure_lag_valve_and_a_small_one_is_slower() {
+    let (t, free) = response(None);
+    let (_, wide) = response(Some(orifice(1e-6, 0.3)));
+    let worst = free.iter().zip(&wide).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    assert!(worst < 0.02, "C = 1e-6: largest difference {worst}");
+    // a 100× smaller valve: choked most of the 50 kPa step's filling, much slower
+    let (_, narrow) = response(Some(orifice(1e-9, 0.3)));
+    assert!(time_to(&t, &narrow, 0.63) > 2.0 * time_to(&t, &free, 0.63));
+    // every response settles at the valve pressure (no flow once the line is at it)
+    assert!((narrow.last().unwrap() - 1.0).abs() < 0.02, "{}", narrow.last().unwrap());
+}
+
+#[test]
+fn choked_filling_of_a_large_volume_rises_at_r_t_c_p_rho0_over_v() {
+    // a short line into a 1 L volume from 1 bar, valve at 6 bar, b = 0.3: choked
+    // until the volume passes 1.8 bar, dP/dt = R T ṁ / V (isothermal chamber)
+    let p = LineParams { length_m: 0.05, cells: 4, polytropic_index: 1.0, ..line(4) };
+    let dt = 0.5 * time_step_limit(&p).unwrap();
+    let o = orifice(1e-8, 0.3);
+    let (t, y) = distributed_step_response_through(&p, 100e3, 1e-3, 500e3, None, Some(o), 0.05, dt, 1e-3).unwrap();
+    let q = iso6358_mass_flow(&o, 600e3, 100e3, p.temperature_k);
+    let rate = p.gas_constant_j_kg_k * p.temperature_k * q / 1e-3; // Pa/s
+    // between 10 ms and 40 ms (the line's start-up over), the slope in units of the step
+    let i = t.iter().position(|&s| s >= 0.01).unwrap();
+    let j = t.iter().position(|&s| s >= 0.04).unwrap();
+    let slope = (y[j] - y[i]) * 500e3 / (t[j] - t[i]);
+    assert!((slope / rate - 1.0).abs() < 0.03, "slope {slope} vs R T ṁ/V {rate}");
+}
+
+fn field_of(e: Error) -> String {
+    match e {
+        Error::Input { field, .. } => field,
+        other => panic!("not an input error: {other}"),
+    }
+}
+
+fn rig_with(o: &[(&str, &str)]) -> pneumri_core::Result<Rig> {
+    let o: Vec<(String, String)> = o.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
+    Rig::builtin("desai2011", &o).unwrap()
+}
+
+#[test]
+fn the_valve_keys_are_checked_and_name_their_field() {
+    let iso = ("valve.flow_model", "\"iso6358\"");
+    assert!(rig_with(&[iso, ("valve.sonic_conductance_m3_s_pa", "2e-8"), ("valve.critical_pressure_ratio", "0.3")]).is_ok());
+    let bad = |o: &[(&str, &str)]| field_of(rig_with(o).expect_err("accepted"));
+    assert_eq!(bad(&[iso, ("valve.sonic_conductance_m3_s_pa", "0"), ("valve.critical_pressure_ratio", "0.3")]), "valve.sonic_conductance_m3_s_pa");
+    assert_eq!(bad(&[iso, ("valve.sonic_conductance_m3_s_pa", "-1e-8"), ("valve.critical_pressure_ratio", "0.3")]), "valve.sonic_conductance_m3_s_pa");
+    assert_eq!(bad(&[iso, ("valve.sonic_conductance_m3_s_pa", "2e-8"), ("valve.critical_pressure_ratio", "1.0")]), "valve.critical_pressure_ratio");
+    assert_eq!(bad(&[iso, ("valve.sonic_conductance_m3_s_pa", "2e-8"), ("valve.critical_pressure_ratio", "-0.1")]), "valve.critical_pressure_ratio");
+    assert_eq!(bad(&[iso, ("valve.critical_pressure_ratio", "0.3")]), "valve.sonic_conductance_m3_s_pa");
+    assert_eq!(bad(&[("valve.sonic_conductance_m3_s_pa", "2e-8")]), "valve.sonic_conductance_m3_s_pa");
+}
