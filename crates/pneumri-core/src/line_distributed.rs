@@ -7,7 +7,8 @@
 //!   temperature `T_i` (ideal gas, `p_i V_c = m_i R T_i`, `V_c = A dx`);
 //! * `N + 1` faces hold the mass flows `q_k` (kg/s, positive towards the
 //!   chamber). Face 0 joins the inlet (valve outlet, a given absolute pressure)
-//!   to cell 0 over `dx/2`; face `N` joins cell `N-1` to the end chamber over
+//!   to cell 0 over `dx/2` (or carries a flow-limited valve's ISO 6358 flow,
+//!   [`Inlet::Orifice`]); face `N` joins cell `N-1` to the end chamber over
 //!   `dx/2`; the other faces join neighbouring cells over `dx`.
 //!
 //! Balances (per unit length, `u = q/(ρA)`):
