@@ -702,13 +702,13 @@ pub struct Valve {
     pub hysteresis_pa: f64,
     /// what feeds the distributed line: eq. (1)'s pressure directly, or through
     /// the valve's flow capacity (ISO 6358); the foptd line ignores it
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "ValveFlowModel::is_pressure_lag")]
     pub flow_model: ValveFlowModel,
     /// ISO 6358 sonic conductance C at standard reference conditions, for `iso6358` [m³/(s Pa)]
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sonic_conductance_m3_s_pa: Option<f64>,
     /// ISO 6358 critical pressure ratio b, for `iso6358` [-]
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub critical_pressure_ratio: Option<f64>,
 }
 
@@ -722,6 +722,13 @@ pub enum ValveFlowModel {
     /// eq. (1)'s pressure feeds the line through an ISO 6358 restriction
     #[serde(rename = "iso6358")]
     Iso6358,
+}
+
+impl ValveFlowModel {
+    /// The default: a rig that does not choose writes (and digests) as before.
+    fn is_pressure_lag(&self) -> bool {
+        *self == ValveFlowModel::PressureLag
+    }
 }
 
 impl Piston {

@@ -111,3 +111,45 @@ fn the_valve_keys_are_checked_and_name_their_field() {
     assert_eq!(bad(&[iso, ("valve.critical_pressure_ratio", "0.3")]), "valve.sonic_conductance_m3_s_pa");
     assert_eq!(bad(&[("valve.sonic_conductance_m3_s_pa", "2e-8")]), "valve.sonic_conductance_m3_s_pa");
 }
+
+#[test]
+fn the_rig_text_round_trips_and_is_unchanged_without_the_keys() {
+    let plain = rig_with(&[]).unwrap();
+    assert!(!plain.to_toml_string().contains("flow_model"), "a pressure_lag rig writes no new keys");
+    let iso = rig_with(&[("valve.flow_model", "\"iso6358\""), ("valve.sonic_conductance_m3_s_pa", "2e-8"), ("valve.critical_pressure_ratio", "0.3")]).unwrap();
+    let back = Rig::from_toml_str(&iso.to_toml_string(), &[]).unwrap();
+    assert_eq!(back.valve.orifice().unwrap(), Some(orifice(2e-8, 0.3)));
+}
+
+
+/// Cap-chamber pressure and true position of the Fig. 6 PID run on the distributed line.
+fn fig6(valve: &[(&str, &str)]) -> Vec<(f64, f64)> {
+    use pneumri_core::sim::simulate;
+    use pneumri_core::{ControllerConfig, Profile};
+    let mut o = vec![("line.model", "\"distributed\""), ("simulation.stepping", "\"fixed\"")];
+    o.extend_from_slice(valve);
+    let rig = rig_with(&o).unwrap();
+    let mut c = ControllerConfig::builtin("pid").unwrap().unwrap().build(&rig);
+    let r = simulate(&rig, c.as_mut(), &Profile::fig6(), None).unwrap();
+    r.samples.iter().map(|s| (s.p1_pa, s.position_true_m)).collect()
+}
+
+#[test]
+fn the_rig_key_reaches_the_plant_and_the_trace_converges_as_c_grows() {
+    // first 0.3 s of the Fig. 6 PID run; the closed loop with stiction amplifies
+    // small differences later on, so the comparison stays before them
+    let n = 300;
+    let iso = ("valve.flow_model", "\"iso6358\"");
+    let b = ("valve.critical_pressure_ratio", "0.3");
+    let run = |c: &str| fig6(&[iso, ("valve.sonic_conductance_m3_s_pa", c), b])[..n].to_vec();
+    let worst = |a: &[(f64, f64)], b: &[(f64, f64)]| a.iter().zip(b).map(|(x, y)| (x.0 - y.0).abs()).fold(0.0, f64::max);
+    // 1e-6 and 1e-4 m³/(s Pa) (4e4 and 4e6 l/min) never choke here: the same trace to 1 Pa
+    let (wide, wider) = (run("1e-6"), run("1e-4"));
+    assert!(worst(&wide, &wider) < 1.0, "{}", worst(&wide, &wider));
+    // a 5e-10 valve (21 l/min) cannot follow the PID's pressure swings: tens of kPa apart
+    let narrow = run("5e-10");
+    assert!(worst(&wide, &narrow) > 1e4, "narrow: {}", worst(&wide, &narrow));
+    // and the default (pressure_lag) path is not the orifice path
+    let free = fig6(&[])[..n].to_vec();
+    assert!(worst(&free, &wide) > 0.0);
+}
