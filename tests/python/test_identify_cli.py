@@ -9,6 +9,7 @@ import pandas as pd
 import pytest
 
 import pneumri
+from refusals import assert_refused
 from pneumri.identify.experiments import ForceRamp, ForceStep, MultiSine, run_open_loop
 
 TRUTH = {"valve.pole_rad_s": 35.0, "valve.hf_gain": 0.7, "line.pole_rad_s": 20.0, "line.hf_gain": 0.35, "line.delay_s": 0.04,
@@ -105,15 +106,7 @@ def test_position_only_records_use_the_rigs_pressure_model(cli, records, tmp_pat
 
 
 def _refused(cli, capsys, tmp_path, args, *reason):
-    out = tmp_path / "refused"
-    code = cli("identify", "fit", *args, "--out", out)
-    err = capsys.readouterr().err
-    assert code == 2, err
-    assert err.startswith("pneumri: error: ") and "Traceback" not in err
-    for r in reason:
-        assert r in err, err
-    assert not out.exists()
-    return err
+    return assert_refused(capsys, tmp_path / "refused", ["identify", "fit", *args], *reason)
 
 
 def test_constant_input_is_no_excitation(cli, capsys, tmp_path, records):

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 import pneumri
+from refusals import assert_refused
 from pneumri.rt.runner import run_report as run, start_virtual_rig, stop_virtual_rig
 
 COUNT_M = 12.7e-6
@@ -132,17 +133,7 @@ def test_precision_from_the_identified_rig_on_the_true_rig(identified, true_rig,
 
 
 def _refused(capsys, tmp_path, args, *reason):
-    from pneumri.cli import main
-
-    out = tmp_path / "refused"
-    code = main(["identify", "run", *map(str, args), "--out", str(out)])
-    err = capsys.readouterr().err
-    assert code == 2, err
-    assert err.startswith("pneumri: error: ") and "Traceback" not in err
-    for r in reason:
-        assert r in err, err
-    assert not out.exists()
-    return err
+    return assert_refused(capsys, tmp_path / "refused", ["identify", "run", *args], *reason)
 
 
 def test_a_plan_outside_the_soft_limits_is_refused_before_any_run(capsys, tmp_path):
