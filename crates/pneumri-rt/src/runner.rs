@@ -506,7 +506,7 @@ fn run_loop(
                 nominal: rig.nominal_gauge_pa(),
                 force_range: (rig.daq.ai_min_v, rig.daq.ai_max_v),
                 settle: SettleWatch::new(count_m),
-                x_all: Vec::with_capacity(if n_axes > 1 { cap } else { 0 }),
+                x_all: Vec::with_capacity(cap),
                 hw: &mut a.hw,
                 live: a.live.as_deref(),
                 settings: &a.settings,
@@ -530,7 +530,6 @@ fn run_loop(
             }
         })
         .collect();
-    let mut x_all: Vec<f64> = Vec::with_capacity(cap);
 
     let mut end = EndRecord { expected_ticks: expected, ..EndRecord::default() };
     let mut consecutive = 0u32;
@@ -691,13 +690,12 @@ fn run_loop(
                     a.fault_published = from != i || l.publish_fault(f);
                 }
             }
-            if fault.is_none() && n_axes > 1 && a.x_all.len() < a.x_all.capacity() {
+            if fault.is_none() && a.x_all.len() < a.x_all.capacity() {
                 a.x_all.push(a.position);
             }
         }
         if fault.is_none() && t_all.len() < t_all.capacity() {
             t_all.push(t);
-            x_all.push(axes[0].position);
         }
         end.ticks += 1;
         tick += 1;
@@ -740,6 +738,8 @@ fn run_loop(
     }
     let _ = tx.push(LogItem::End(end));
     let axis_supervisor = axes.iter().map(|a| a.state).collect();
-    let axis_x = if n_axes > 1 { axes.into_iter().map(|a| a.x_all).collect() } else { Vec::new() };
-    LoopOut { end, fault, axes: n_axes, t: t_all, x: x_all, axis_x, axis_supervisor, periods, duration_s }
+    // each axis records its own positions; axis 0's are the run's (a rig's), a robot reports every axis's
+    let mut axis_x: Vec<Vec<f64>> = axes.into_iter().map(|a| a.x_all).collect();
+    let x = if n_axes > 1 { axis_x[0].clone() } else { axis_x.pop().unwrap_or_default() };
+    LoopOut { end, fault, axes: n_axes, t: t_all, x, axis_x, axis_supervisor, periods, duration_s }
 }
