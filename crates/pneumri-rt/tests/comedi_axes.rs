@@ -5,9 +5,7 @@
 //! valve output.
 
 use std::ffi::{c_char, c_long, c_uint, CString};
-use std::path::{Path, PathBuf};
-use std::process::Command;
-use std::sync::OnceLock;
+use std::path::Path;
 
 use libloading::Library;
 use pneumri_core::controller::ControllerConfig;
@@ -15,23 +13,10 @@ use pneumri_core::{Profile, Rig};
 use pneumri_rt::runner::AxisOptions;
 use pneumri_rt::{run, RtError, RunOptions};
 
+mod common;
+
 fn stand_in_path() -> &'static Path {
-    static PATH: OnceLock<PathBuf> = OnceLock::new();
-    PATH.get_or_init(|| {
-        let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/stand_in_comedi.c");
-        // its own file: the test binaries may build in parallel
-        let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join("libstand_in_comedi_axes.so");
-        let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
-        let status = Command::new(&cc)
-            .args(["-shared", "-fPIC", "-O1", "-Wall", "-Werror", "-o"])
-            .arg(&out)
-            .arg(&src)
-            .arg("-lm")
-            .status()
-            .unwrap_or_else(|e| panic!("cannot run the C compiler `{cc}` (set CC) to build the stand-in comedilib: {e}"));
-        assert!(status.success(), "compiling {} failed", src.display());
-        out
-    })
+    common::stand_in_comedi("libstand_in_comedi_axes.so")
 }
 
 struct StandIn {

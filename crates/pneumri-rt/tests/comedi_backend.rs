@@ -5,9 +5,8 @@
 //! valve's specifications (RIG.md), not taken from the backend.
 
 use std::ffi::{c_char, c_long, c_uint, CString};
-use std::path::{Path, PathBuf};
-use std::process::Command;
-use std::sync::{Mutex, MutexGuard, OnceLock};
+use std::path::Path;
+use std::sync::{Mutex, MutexGuard};
 
 use libloading::Library;
 use pneumri_core::controller::ControllerConfig;
@@ -16,6 +15,8 @@ use pneumri_core::{Profile, Rig};
 use pneumri_rt::comedi::ComediHardware;
 use pneumri_rt::hardware::{Commands, Managed, Readings, Status};
 use pneumri_rt::{run, FaultCause, RtError, RtSettings, RunOptions};
+
+mod common;
 
 /// Sensoray 626 (comedi s626 driver): analog maxdata and range, counter width.
 const ANALOG_MAXDATA: f64 = 0x3fff as f64;
@@ -30,21 +31,7 @@ const VALVE_MAX_PA: f64 = 600e3;
 static SERIAL: Mutex<()> = Mutex::new(());
 
 fn stand_in_path() -> &'static Path {
-    static PATH: OnceLock<PathBuf> = OnceLock::new();
-    PATH.get_or_init(|| {
-        let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/stand_in_comedi.c");
-        let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join("libstand_in_comedi.so");
-        let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
-        let status = Command::new(&cc)
-            .args(["-shared", "-fPIC", "-O1", "-Wall", "-Werror", "-o"])
-            .arg(&out)
-            .arg(&src)
-            .arg("-lm")
-            .status()
-            .unwrap_or_else(|e| panic!("cannot run the C compiler `{cc}` (set CC) to build the stand-in comedilib: {e}"));
-        assert!(status.success(), "compiling {} failed", src.display());
-        out
-    })
+    common::stand_in_comedi("libstand_in_comedi.so")
 }
 
 /// The stand-in's test controls, on the same loaded instance the backend uses.
