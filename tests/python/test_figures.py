@@ -27,21 +27,6 @@ from pneumri.profiles import load_profile
 REPO = Path(__file__).resolve().parents[2]
 
 
-@pytest.fixture
-def saved_figures(monkeypatch):
-    from matplotlib.figure import Figure
-
-    saved: dict[str, Figure] = {}
-    original = Figure.savefig
-
-    def keep(self, fname, *args, **kwargs):
-        saved[Path(fname).name] = self
-        return original(self, fname, *args, **kwargs)
-
-    monkeypatch.setattr(Figure, "savefig", keep)
-    return saved
-
-
 def visible_axes(fig):
     return [ax for ax in fig.axes if ax.get_visible()]
 

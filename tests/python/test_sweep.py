@@ -27,24 +27,6 @@ setpoint_mm = 3.0
 
 
 @pytest.fixture
-def saved_figures(monkeypatch):
-    """Every figure saved during the test, by file name (the figure objects themselves)."""
-    from pathlib import Path
-
-    from matplotlib.figure import Figure
-
-    saved = {}
-    original = Figure.savefig
-
-    def keep(self, fname, *args, **kwargs):
-        saved[Path(fname).name] = self
-        return original(self, fname, *args, **kwargs)
-
-    monkeypatch.setattr(Figure, "savefig", keep)
-    return saved
-
-
-@pytest.fixture
 def short_profile(tmp_path):
     path = tmp_path / "short.toml"
     path.write_text(SHORT_PROFILE)
